@@ -1,0 +1,33 @@
+"""Simulation suites behind the env server. Each suite module is imported lazily, on the first
+`make` that names it, so a broken install of one suite is an error reply, not a dead server."""
+
+from __future__ import annotations
+
+import importlib
+
+SUITES = {"metaworld": "heetr_env.suites.metaworld"}
+
+
+class EnvError(Exception):
+    """An error the server reports to the client as {"ok": false, "error": {kind, message}}.
+
+    kind is one of: bad_request, unknown_suite, unknown_task, unknown_camera, import_error,
+    gl_error, state_error, env_error.
+    """
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+        self.message = message
+
+
+def load_suite(name: str):
+    if name not in SUITES:
+        raise EnvError("unknown_suite", f"unknown suite {name!r}; known suites: {', '.join(sorted(SUITES))}")
+    try:
+        return importlib.import_module(SUITES[name])
+    except ImportError as exc:
+        raise EnvError(
+            "import_error",
+            f"cannot import suite {name!r}: {exc}. Is the Python env set up? Run scripts/setup_python.sh",
+        ) from exc
