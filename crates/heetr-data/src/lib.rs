@@ -24,6 +24,7 @@ mod writer;
 
 pub mod cache;
 pub mod dataset;
+pub mod fixtures;
 pub mod preview;
 pub mod sampler;
 pub mod validate;

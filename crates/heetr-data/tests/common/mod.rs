@@ -1,5 +1,5 @@
 //! Synthetic episodes for the tests, plus a rewriter that makes broken files on purpose.
-#![allow(dead_code)]
+#![allow(dead_code, unused_imports)]
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;
@@ -9,57 +9,8 @@ use std::path::Path;
 
 use heetr_data::*;
 
-pub fn camera(name: &str, h: u32, w: u32) -> CameraSpec {
-    CameraSpec {
-        name: name.into(),
-        role: CameraRole::Primary,
-        height: h,
-        width: w,
-    }
-}
+pub use heetr_data::fixtures::{camera, info, pixel, value};
 
-pub fn info(
-    id: &str,
-    task: &str,
-    cams: Vec<CameraSpec>,
-    proprio: usize,
-    action: usize,
-) -> EpisodeInfo {
-    let names = |p: &str, n: usize| (0..n).map(|i| format!("{p}{i}")).collect::<Vec<_>>();
-    EpisodeInfo {
-        episode_id: id.into(),
-        dataset: "test".into(),
-        source: "synthetic".into(),
-        task: task.into(),
-        variation: Some(3),
-        control_hz: 20.0,
-        cameras: cams,
-        proprio: (proprio > 0).then(|| VectorSpec {
-            names: names("p", proprio),
-        }),
-        action: (action > 0).then(|| VectorSpec {
-            names: names("a", action),
-        }),
-        seed: 7,
-        policy: PolicyInfo {
-            kind: "expert".into(),
-            noise: 0.0,
-        },
-        versions: BTreeMap::from([("mujoco".into(), "3.3.0".into())]),
-        extra: BTreeMap::from([("split".into(), "train".into())]),
-    }
-}
-
-/// Pixel value of (episode salt, camera, step, byte) so every test can recompute what it wrote.
-pub fn pixel(salt: u32, cam: usize, t: usize, i: usize) -> u8 {
-    ((salt as usize * 31 + cam * 101 + t * 7 + i / 3) % 251) as u8
-}
-
-pub fn value(salt: u32, t: usize, j: usize) -> f32 {
-    salt as f32 * 1000.0 + t as f32 + j as f32 * 0.01
-}
-
-/// Writes an episode of `steps` steps with recomputable content.
 pub fn write_episode(
     path: &Path,
     info: EpisodeInfo,
@@ -67,33 +18,7 @@ pub fn write_episode(
     salt: u32,
     success_at: Option<u32>,
 ) -> EpisodeMeta {
-    let mut w = EpisodeWriter::create(path, info.clone()).unwrap();
-    for t in 0..steps {
-        let frames: Vec<Vec<u8>> = info
-            .cameras
-            .iter()
-            .enumerate()
-            .map(|(c, cam)| {
-                (0..cam.frame_bytes())
-                    .map(|i| pixel(salt, c, t, i))
-                    .collect()
-            })
-            .collect();
-        let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
-        let p: Vec<f32> = (0..info.proprio.as_ref().map_or(0, |s| s.dim()))
-            .map(|j| value(salt, t, j))
-            .collect();
-        let a: Vec<f32> = (0..info.action.as_ref().map_or(0, |s| s.dim()))
-            .map(|j| -value(salt, t, j))
-            .collect();
-        w.push(Step {
-            images: &refs,
-            proprio: info.proprio.as_ref().map(|_| p.as_slice()),
-            action: info.action.as_ref().map(|_| a.as_slice()),
-        })
-        .unwrap();
-    }
-    w.finish(success_at.is_some(), success_at).unwrap()
+    heetr_data::fixtures::write_episode(path, info, steps, salt, success_at).unwrap()
 }
 
 pub fn ms_info(id: &str) -> EpisodeInfo {
