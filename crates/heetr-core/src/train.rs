@@ -1,0 +1,100 @@
+//! One optimisation step, PLEX style: AdamW, linear warm-up then a constant learning rate,
+//! global-norm clipping (`plex-code-facts.md` 4.4).
+
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::Tensor;
+use serde::{Deserialize, Serialize};
+
+use crate::clip::clip_global_norm;
+use crate::model::Heetr;
+
+/// Optimiser settings (defaults: PLEX's experiment scripts; betas/eps: PyTorch's).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimConfig {
+    /// Peak learning rate.
+    pub lr: f64,
+    /// Decoupled weight decay.
+    pub weight_decay: f64,
+    /// Linear warm-up steps: lr * min((step+1)/warmup, 1).
+    pub warmup_steps: usize,
+    /// Global gradient-norm clip (`None` = no clipping).
+    pub clip_norm: Option<f64>,
+    /// Adam beta1.
+    pub beta1: f64,
+    /// Adam beta2.
+    pub beta2: f64,
+    /// Adam epsilon.
+    pub eps: f64,
+}
+
+impl Default for OptimConfig {
+    fn default() -> Self {
+        Self {
+            lr: 5e-4,
+            weight_decay: 1e-5,
+            warmup_steps: 200,
+            clip_norm: Some(0.25),
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
+    }
+}
+
+/// What one step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepStats {
+    /// Learning rate used.
+    pub lr: f64,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f64,
+}
+
+/// AdamW state plus the step counter.
+pub struct Optimizer {
+    cfg: OptimConfig,
+    inner: ModuleOptimizer,
+    step: usize,
+}
+
+impl Optimizer {
+    /// Fresh state (the schedule restarts, as PLEX re-creates its scheduler per stage).
+    pub fn new(cfg: OptimConfig) -> Self {
+        let inner = AdamWConfig::new()
+            .with_beta_1(cfg.beta1 as f32)
+            .with_beta_2(cfg.beta2 as f32)
+            .with_epsilon(cfg.eps as f32)
+            .with_weight_decay(cfg.weight_decay as f32)
+            .init();
+        Self {
+            cfg,
+            inner,
+            step: 0,
+        }
+    }
+
+    /// Steps taken so far.
+    pub fn steps(&self) -> usize {
+        self.step
+    }
+
+    /// The learning rate of the next step.
+    pub fn lr(&self) -> f64 {
+        let w = self.cfg.warmup_steps.max(1) as f64;
+        self.cfg.lr * ((self.step + 1) as f64 / w).min(1.0)
+    }
+
+    /// Backward on `loss`, clip, update. Only parameters that require grad change.
+    pub fn step(&mut self, model: Heetr, loss: Tensor<1>) -> (Heetr, StepStats) {
+        let mut grads = GradientsParams::from_grads(loss.backward(), &model);
+        let grad_norm = match self.cfg.clip_norm {
+            Some(max) => clip_global_norm(&model, &mut grads, max),
+            None => crate::clip::global_norm(&model, &grads),
+        };
+        let lr = self.lr();
+        let model = self.inner.step(lr, model, grads);
+        self.step += 1;
+        (model, StepStats { lr, grad_norm })
+    }
+}

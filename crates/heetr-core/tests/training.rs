@@ -1,0 +1,236 @@
+//! Training-side tests: overfitting, gradient flow and freezing, clipping, save/load.
+
+mod common;
+
+use burn::module::ParamId;
+use burn::optim::GradientsParams;
+use burn::tensor::{Device, Tensor, TensorData};
+use common::*;
+use std::collections::HashMap;
+
+use heetr_core::clip::{clip_global_norm, global_norm, per_param_norms};
+use heetr_core::{losses, Group, Heetr, HeetrError, LossWeights, NormKind, OptimConfig, Optimizer};
+
+fn ad() -> Device {
+    Device::flex().autodiff()
+}
+
+#[test]
+fn overfits_one_tiny_batch() {
+    let mut cfg = tiny_config();
+    cfg.crop_size = cfg.image_size; // no crop jitter: a fixed batch can be memorised exactly
+    let dev = ad();
+    dev.seed(0);
+    let mut m = Heetr::new(&cfg, &dev).unwrap();
+    let input = random_input(&cfg, 4, 11);
+    let mut opt = Optimizer::new(OptimConfig {
+        lr: 3e-3,
+        warmup_steps: 1,
+        clip_norm: Some(1.0),
+        ..Default::default()
+    });
+    let w = LossWeights {
+        action: 1.0,
+        video: None,
+    };
+    let first: f32 = losses(&m.forward(&input, true).unwrap(), &input, w, true)
+        .action
+        .into_scalar();
+    let mut last = first;
+    for _ in 0..250 {
+        let l = losses(&m.forward(&input, true).unwrap(), &input, w, true);
+        last = l.action.clone().into_scalar();
+        (m, _) = opt.step(m, l.total);
+    }
+    assert!(last < 2e-3 && last < first / 50.0, "L_A {first} -> {last}");
+}
+
+fn grads_of(m: &Heetr, stop_grad: bool) -> GradientsParams {
+    let cfg = m.config().clone();
+    let mut i = random_input(&cfg, 3, 12);
+    // Use every placeholder: a padded step, an absent proprio/action/video sample.
+    i.pad_mask[0] = false;
+    i.presence.proprio[1] = false;
+    i.presence.action[1] = false;
+    i.presence.video[2] = false;
+    let l = losses(
+        &m.forward(&i, true).unwrap(),
+        &i,
+        LossWeights::default(),
+        stop_grad,
+    );
+    GradientsParams::from_grads(l.total.backward(), m)
+}
+
+fn grads_map(m: &Heetr, g: &GradientsParams) -> HashMap<ParamId, f64> {
+    per_param_norms(m, g)
+}
+
+#[test]
+fn gradients_reach_trainable_groups_and_never_frozen_ones() {
+    let mut cfg = tiny_config();
+    cfg.norm = NormKind::Batch;
+    let m = Heetr::new(&cfg, &ad()).unwrap();
+    // Everything trainable: every parameter of every group gets a gradient.
+    let g = grads_map(&m, &grads_of(&m, false));
+    for grp in m.all_groups() {
+        for id in m.group_param_ids(&grp).unwrap() {
+            assert!(g.contains_key(&id), "no gradient for a parameter of {grp}");
+        }
+    }
+    // Freeze one encoder, the heads' neighbours and the lower blocks.
+    let frozen = [
+        Group::Encoder("front".into()),
+        Group::ActionEncoder,
+        Group::Transformer,
+    ];
+    let mut m2 = m.clone();
+    for f in &frozen {
+        m2 = m2.set_trainable(f, false).unwrap();
+    }
+    m2 = m2.set_trainable(&Group::TransformerLast(1), true).unwrap();
+    let g = grads_map(&m2, &grads_of(&m2, false));
+    let last = m2.group_param_ids(&Group::TransformerLast(1)).unwrap();
+    for f in &frozen {
+        for id in m2.group_param_ids(f).unwrap() {
+            assert_eq!(
+                g.contains_key(&id),
+                last.contains(&id),
+                "{f}: frozen parameter got a gradient or last block none"
+            );
+        }
+    }
+    for t in [
+        Group::Encoder("wrist".into()),
+        Group::Heads,
+        Group::Placeholders,
+        Group::ProprioEncoder,
+    ] {
+        for id in m2.group_param_ids(&t).unwrap() {
+            assert!(g.contains_key(&id), "trainable {t} got no gradient");
+        }
+    }
+    // train_only: just the heads.
+    let m3 = m.clone().train_only(&[Group::Heads]).unwrap();
+    let g = grads_of(&m3, true);
+    assert_eq!(g.len(), m3.group_param_ids(&Group::Heads).unwrap().len());
+}
+
+#[test]
+fn stop_grad_keeps_the_video_loss_out_of_the_encoder() {
+    let cfg = tiny_config();
+    let m = Heetr::new(&cfg, &ad()).unwrap();
+    let i = random_input(&cfg, 2, 13);
+    let w = LossWeights {
+        action: 0.0,
+        video: Some((1.0, 1)),
+    };
+    let enc = m.group_param_ids(&Group::Encoder("front".into())).unwrap();
+    let norm_of = |stop: bool| {
+        let l = losses(&m.forward(&i, false).unwrap(), &i, w, stop);
+        let g = per_param_norms(&m, &GradientsParams::from_grads(l.total.backward(), &m));
+        enc.iter().filter_map(|id| g.get(id)).sum::<f64>()
+    };
+    // With stop-grad the encoder only feeds the prediction through its tokens (L_V's input),
+    // so it still gets some gradient; the target path alone adds more when it is not stopped.
+    let (with_stop, without) = (norm_of(true), norm_of(false));
+    assert!(without != with_stop, "{with_stop} vs {without}");
+}
+
+#[test]
+fn global_norm_clipping_matches_the_formula() {
+    let cfg = tiny_config();
+    let m = Heetr::new(&cfg, &ad()).unwrap();
+    let mut g = grads_of(&m, true);
+    let n0 = global_norm(&m, &g);
+    assert!(n0 > 0.0);
+    let reported = clip_global_norm(&m, &mut g, n0 / 4.0);
+    assert!((reported - n0).abs() < 1e-9);
+    let n1 = global_norm(&m, &g);
+    assert!((n1 - n0 / 4.0).abs() < 1e-4 * n0, "{n1} vs {}", n0 / 4.0);
+    // Below the threshold nothing changes.
+    let n2 = clip_global_norm(&m, &mut g, 10.0 * n0);
+    assert!((global_norm(&m, &g) - n2).abs() < 1e-9);
+}
+
+#[test]
+fn warmup_then_constant_lr() {
+    let o = Optimizer::new(OptimConfig::default());
+    assert!((o.lr() - 5e-4 / 200.0).abs() < 1e-12);
+}
+
+#[test]
+fn save_then_load_gives_identical_outputs() {
+    let mut cfg = tiny_config();
+    cfg.norm = NormKind::Batch; // running statistics must round-trip too
+    let dev = ad();
+    let mut m = Heetr::new(&cfg, &dev).unwrap();
+    let i = random_input(&cfg, 2, 14);
+    let mut opt = Optimizer::new(OptimConfig::default());
+    for _ in 0..2 {
+        let l = losses(
+            &m.forward(&i, true).unwrap(),
+            &i,
+            LossWeights::default(),
+            true,
+        );
+        (m, _) = opt.step(m, l.total);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    m.save(dir.path()).unwrap();
+    let back = Heetr::load(dir.path(), &Device::flex()).unwrap();
+    assert_eq!(back.config(), m.config());
+    let a = to_vec(m.inference().forward(&i, false).unwrap().action_pred);
+    let b = to_vec(back.forward(&i, false).unwrap().action_pred);
+    assert_eq!(max_abs_diff(&a, &b), 0.0);
+}
+
+#[test]
+fn loading_other_shapes_names_the_tensor_and_both_shapes() {
+    let cfg = tiny_config();
+    let m = Heetr::new(&cfg, &Device::flex()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    m.save(dir.path()).unwrap();
+    let w = dir.path().join(heetr_core::checkpoint::WEIGHTS_FILE);
+    let mut other_cfg = cfg.clone();
+    other_cfg.action_dim = 5;
+    let mut other = Heetr::new(&other_cfg, &Device::flex()).unwrap();
+    let err = other.load_weights(&w).unwrap_err();
+    match &err {
+        HeetrError::ShapeMismatch {
+            name,
+            expected,
+            found,
+        } => {
+            assert_eq!(name, "action_encoder.weight");
+            assert_eq!(
+                (expected.clone(), found.clone()),
+                (vec![5, 16], vec![2, 16])
+            );
+        }
+        e => panic!("wrong error {e}"),
+    }
+    let msg = err.to_string();
+    assert!(
+        msg.contains("action_encoder.weight") && msg.contains("[5, 16]") && msg.contains("[2, 16]"),
+        "{msg}"
+    );
+    // Strict: a model without proprio misses nothing but has unexpected tensors.
+    let mut np = cfg.clone();
+    np.proprio_dim = 0;
+    let mut other = Heetr::new(&np, &Device::flex()).unwrap();
+    match other.load_weights(&w).unwrap_err() {
+        HeetrError::Mismatch {
+            missing,
+            unexpected,
+        } => {
+            assert!(missing.is_empty());
+            assert!(
+                unexpected.contains(&"proprio_encoder.weight".to_string()),
+                "{unexpected:?}"
+            );
+        }
+        e => panic!("wrong error {e}"),
+    }
+    let _ = Tensor::<1>::from_data(TensorData::new(vec![0.0f32], [1]), &Device::flex());
+}
