@@ -89,7 +89,12 @@ pub struct ServerConfig {
 
 impl ServerConfig {
     pub fn new(python: PythonEnv) -> ServerConfig {
-        ServerConfig { python, gl: GlChoice::from_env(), probe_gl: true, timeouts: Timeouts::default() }
+        ServerConfig {
+            python,
+            gl: GlChoice::from_env(),
+            probe_gl: true,
+            timeouts: Timeouts::default(),
+        }
     }
 }
 
@@ -217,11 +222,16 @@ pub struct EnvClient {
     cameras: Vec<CameraInfo>,
     timeouts: Timeouts,
     dead: bool,
+    /// The op of a request sent but not yet answered.
+    pending: Option<String>,
 }
 
 impl std::fmt::Debug for EnvClient {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("EnvClient").field("pid", &self.child.id()).field("backend", &self.backend).finish()
+        f.debug_struct("EnvClient")
+            .field("pid", &self.child.id())
+            .field("backend", &self.backend)
+            .finish()
     }
 }
 
@@ -255,9 +265,15 @@ impl EnvClient {
             if let Some(old) = std::env::var_os("PYTHONPATH") {
                 paths.extend(std::env::split_paths(&old));
             }
-            cmd.env("PYTHONPATH", std::env::join_paths(paths).unwrap_or_else(|_| dir.clone().into_os_string()));
+            cmd.env(
+                "PYTHONPATH",
+                std::env::join_paths(paths).unwrap_or_else(|_| dir.clone().into_os_string()),
+            );
         }
-        let mut child = cmd.spawn().map_err(|source| EnvError::Spawn { python: py.python.clone(), source })?;
+        let mut child = cmd.spawn().map_err(|source| EnvError::Spawn {
+            python: py.python.clone(),
+            source,
+        })?;
         tracing::debug!(pid = child.id(), python = %py.python.display(), backend = backend.as_str(), "env server started");
         let stdin = child.stdin.take();
         let mut stdout = child.stdout.take().expect("piped stdout");
@@ -323,11 +339,19 @@ impl EnvClient {
             cameras: Vec::new(),
             timeouts: cfg.timeouts,
             dead: false,
+            pending: None,
         };
-        let reply = client.request("hello", Message::new(json!({"op": "hello", "gl": cfg.probe_gl})), cfg.timeouts.startup)?;
+        let reply = client.request(
+            "hello",
+            Message::new(json!({"op": "hello", "gl": cfg.probe_gl})),
+            cfg.timeouts.startup,
+        )?;
         let hello: Hello = parse_header(&reply, "hello")?;
         if hello.protocol != PROTOCOL_VERSION {
-            return Err(EnvError::Version { expected: PROTOCOL_VERSION, got: hello.protocol });
+            return Err(EnvError::Version {
+                expected: PROTOCOL_VERSION,
+                got: hello.protocol,
+            });
         }
         client.hello = hello;
         Ok(client)
@@ -353,7 +377,10 @@ impl EnvClient {
     }
 
     /// Task lists of a suite's benchmarks (`ml45-train`, `ml45-test`, ..., `all`) and its versions.
-    pub fn tasks(&mut self, suite: &str) -> Result<(BTreeMap<String, Vec<String>>, BTreeMap<String, String>)> {
+    pub fn tasks(
+        &mut self,
+        suite: &str,
+    ) -> Result<(BTreeMap<String, Vec<String>>, BTreeMap<String, String>)> {
         #[derive(Deserialize)]
         struct Tasks {
             benchmarks: BTreeMap<String, Vec<String>>,
@@ -361,7 +388,11 @@ impl EnvClient {
             versions: BTreeMap<String, String>,
         }
         let t = self.timeouts.make;
-        let reply = self.request("tasks", Message::new(json!({"op": "tasks", "suite": suite})), t)?;
+        let reply = self.request(
+            "tasks",
+            Message::new(json!({"op": "tasks", "suite": suite})),
+            t,
+        )?;
         let tasks: Tasks = parse_header(&reply, "tasks")?;
         Ok((tasks.benchmarks, tasks.versions))
     }
@@ -387,7 +418,9 @@ impl EnvClient {
     /// Reset to variation `index` of `split`. The same (task, split, index) gives a bit-identical
     /// initial state in any process.
     pub fn reset(&mut self, split: Split, index: u64, want_expert: bool) -> Result<Observation> {
-        let msg = Message::new(json!({"op": "reset", "split": split.as_str(), "variation": index, "expert": want_expert}));
+        let msg = Message::new(
+            json!({"op": "reset", "split": split.as_str(), "variation": index, "expert": want_expert}),
+        );
         let t = self.timeouts.reset;
         let reply = self.request("reset", msg, t)?;
         self.observation(reply, "reset")
@@ -396,9 +429,32 @@ impl EnvClient {
     /// Apply `action`; with `want_expert` the reply carries the expert's action for the new
     /// observation (saves a round trip per step).
     pub fn step(&mut self, action: &[f64], want_expert: bool) -> Result<Observation> {
-        let msg = Message::new(json!({"op": "step", "expert": want_expert})).with_blob(Blob::f64s("action", action));
+        let msg = Message::new(json!({"op": "step", "expert": want_expert}))
+            .with_blob(Blob::f64s("action", action));
         let t = self.timeouts.step;
         let reply = self.request("step", msg, t)?;
+        self.observation(reply, "step")
+    }
+
+    /// Send a `step` without waiting: the server simulates and renders while the caller does
+    /// other work (e.g. writes the previous frame). Collect the reply with [`EnvClient::step_finish`].
+    pub fn step_start(&mut self, action: &[f64], want_expert: bool) -> Result<()> {
+        let msg = Message::new(json!({"op": "step", "expert": want_expert}))
+            .with_blob(Blob::f64s("action", action));
+        self.send("step", &msg)
+    }
+
+    /// The reply to the `step` sent by [`EnvClient::step_start`].
+    pub fn step_finish(&mut self) -> Result<Observation> {
+        if self.pending.as_deref() != Some("step") {
+            return Err(EnvError::Protocol {
+                op: "step".into(),
+                message: "no step in flight".into(),
+                stderr: String::new(),
+            });
+        }
+        let t = self.timeouts.step;
+        let reply = self.recv("step", t)?;
         self.observation(reply, "step")
     }
 
@@ -428,8 +484,20 @@ impl EnvClient {
     /// Send one request and wait for its reply (at most `timeout`). Error replies become
     /// `EnvError::Server`; a dead, silent or garbled server is killed and reported with its stderr.
     pub fn request(&mut self, op: &str, msg: Message, timeout: Duration) -> Result<Message> {
+        self.send(op, &msg)?;
+        self.recv(op, timeout)
+    }
+
+    fn send(&mut self, op: &str, msg: &Message) -> Result<()> {
         if self.dead {
             return Err(EnvError::Closed);
+        }
+        if let Some(p) = &self.pending {
+            return Err(EnvError::Protocol {
+                op: op.into(),
+                message: format!("a `{p}` request is still waiting for its reply"),
+                stderr: String::new(),
+            });
         }
         let written = match self.stdin.as_mut() {
             Some(w) => w.write_all(&msg.encode()).and_then(|_| w.flush()),
@@ -438,27 +506,57 @@ impl EnvClient {
         if written.is_err() {
             return Err(self.died(op));
         }
+        self.pending = Some(op.to_string());
+        Ok(())
+    }
+
+    fn recv(&mut self, op: &str, timeout: Duration) -> Result<Message> {
+        self.pending = None;
         match self.rx.recv_timeout(timeout) {
             Ok(Ok(reply)) => {
                 if reply.header.get("ok").and_then(Value::as_bool) == Some(true) {
                     return Ok(reply);
                 }
                 let err = reply.header.get("error").cloned().unwrap_or(Value::Null);
-                let kind = err.get("kind").and_then(Value::as_str).unwrap_or("unknown").to_string();
-                let message = err.get("message").and_then(Value::as_str).unwrap_or("(no message)").to_string();
+                let kind = err
+                    .get("kind")
+                    .and_then(Value::as_str)
+                    .unwrap_or("unknown")
+                    .to_string();
+                let message = err
+                    .get("message")
+                    .and_then(Value::as_str)
+                    .unwrap_or("(no message)")
+                    .to_string();
                 if kind == "protocol" {
                     self.kill();
-                    return Err(EnvError::Protocol { op: op.into(), message, stderr: self.stderr_tail() });
+                    return Err(EnvError::Protocol {
+                        op: op.into(),
+                        message,
+                        stderr: self.stderr_tail(),
+                    });
                 }
-                Err(EnvError::Server { op: op.into(), kind, message })
+                Err(EnvError::Server {
+                    op: op.into(),
+                    kind,
+                    message,
+                })
             }
             Ok(Err(e)) => {
                 self.kill();
-                Err(EnvError::Protocol { op: op.into(), message: e.to_string(), stderr: self.stderr_tail() })
+                Err(EnvError::Protocol {
+                    op: op.into(),
+                    message: e.to_string(),
+                    stderr: self.stderr_tail(),
+                })
             }
             Err(RecvTimeoutError::Timeout) => {
                 self.kill();
-                Err(EnvError::Timeout { op: op.into(), secs: timeout.as_secs_f64(), stderr: self.stderr_tail() })
+                Err(EnvError::Timeout {
+                    op: op.into(),
+                    secs: timeout.as_secs_f64(),
+                    stderr: self.stderr_tail(),
+                })
             }
             Err(RecvTimeoutError::Disconnected) => Err(self.died(op)),
         }
@@ -484,10 +582,16 @@ impl EnvClient {
                 "closed its output and was killed".to_string()
             }
         };
-        while !self.stderr_done.load(Ordering::SeqCst) && Instant::now() < deadline + Duration::from_secs(1) {
+        while !self.stderr_done.load(Ordering::SeqCst)
+            && Instant::now() < deadline + Duration::from_secs(1)
+        {
             std::thread::sleep(Duration::from_millis(10));
         }
-        EnvError::ServerDied { op: op.into(), status, stderr: self.stderr_tail() }
+        EnvError::ServerDied {
+            op: op.into(),
+            status,
+            stderr: self.stderr_tail(),
+        }
     }
 
     fn kill(&mut self) {
@@ -502,9 +606,16 @@ impl EnvClient {
     }
 
     fn observation(&self, mut reply: Message, op: &str) -> Result<Observation> {
-        let proto = |message: String| EnvError::Protocol { op: op.into(), message, stderr: String::new() };
+        let proto = |message: String| EnvError::Protocol {
+            op: op.into(),
+            message,
+            stderr: String::new(),
+        };
         let h = &reply.header;
-        let t = h.get("t").and_then(Value::as_u64).ok_or_else(|| proto("observation without 't'".into()))? as u32;
+        let t = h
+            .get("t")
+            .and_then(Value::as_u64)
+            .ok_or_else(|| proto("observation without 't'".into()))? as u32;
         let reward = h.get("reward").and_then(Value::as_f64).unwrap_or(0.0);
         let success = h.get("success").and_then(Value::as_bool).unwrap_or(false);
         let truncated = h.get("truncated").and_then(Value::as_bool).unwrap_or(false);
@@ -513,12 +624,21 @@ impl EnvClient {
             if let Some(m) = v.as_object() {
                 for (k, val) in m {
                     if k != "split" && k != "index" {
-                        details.insert(k.clone(), val.as_str().map(str::to_string).unwrap_or_else(|| val.to_string()));
+                        details.insert(
+                            k.clone(),
+                            val.as_str()
+                                .map(str::to_string)
+                                .unwrap_or_else(|| val.to_string()),
+                        );
                     }
                 }
             }
             VariationInfo {
-                split: v.get("split").and_then(Value::as_str).unwrap_or("").to_string(),
+                split: v
+                    .get("split")
+                    .and_then(Value::as_str)
+                    .unwrap_or("")
+                    .to_string(),
                 index: v.get("index").and_then(Value::as_u64).unwrap_or(0),
                 details,
             }
@@ -527,7 +647,12 @@ impl EnvClient {
         for cam in &self.cameras {
             let b = reply
                 .take_blob(&format!("image/{}", cam.name))
-                .ok_or_else(|| proto(format!("observation lacks the image of camera {:?}", cam.name)))?;
+                .ok_or_else(|| {
+                    proto(format!(
+                        "observation lacks the image of camera {:?}",
+                        cam.name
+                    ))
+                })?;
             if b.dtype != Dtype::U8 || b.shape != [cam.height as usize, cam.width as usize, 3] {
                 return Err(proto(format!(
                     "camera {:?}: expected u8 {}x{}x3, got {} {:?}",
@@ -538,14 +663,28 @@ impl EnvClient {
                     b.shape
                 )));
             }
-            images.push(Image { camera: cam.name.clone(), height: cam.height, width: cam.width, data: b.data });
+            images.push(Image {
+                camera: cam.name.clone(),
+                height: cam.height,
+                width: cam.width,
+                data: b.data,
+            });
         }
         let proprio = vector(&reply, "proprio", op)?;
         let expert_action = match reply.blob("expert_action") {
             Some(_) => Some(vector(&reply, "expert_action", op)?),
             None => None,
         };
-        Ok(Observation { t, reward, success, truncated, images, proprio, expert_action, variation })
+        Ok(Observation {
+            t,
+            reward,
+            success,
+            truncated,
+            images,
+            proprio,
+            expert_action,
+            variation,
+        })
     }
 }
 
@@ -577,9 +716,12 @@ fn parse_header<T: serde::de::DeserializeOwned>(reply: &Message, op: &str) -> Re
 }
 
 fn vector(reply: &Message, name: &str, op: &str) -> Result<Vec<f64>> {
-    reply.blob(name).and_then(Blob::to_f64).ok_or_else(|| EnvError::Protocol {
-        op: op.into(),
-        message: format!("reply lacks a float blob {name:?}"),
-        stderr: String::new(),
-    })
+    reply
+        .blob(name)
+        .and_then(Blob::to_f64)
+        .ok_or_else(|| EnvError::Protocol {
+            op: op.into(),
+            message: format!("reply lacks a float blob {name:?}"),
+            stderr: String::new(),
+        })
 }

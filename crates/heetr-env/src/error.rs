@@ -15,23 +15,42 @@ pub enum EnvError {
     PythonMissing { path: PathBuf, origin: String },
 
     #[error("cannot start the env server `{python} -m heetr_env.server`: {source}")]
-    Spawn { python: PathBuf, source: std::io::Error },
+    Spawn {
+        python: PathBuf,
+        source: std::io::Error,
+    },
 
     #[error("env server died during `{op}` ({status}){}", tail(.stderr))]
-    ServerDied { op: String, status: String, stderr: String },
+    ServerDied {
+        op: String,
+        status: String,
+        stderr: String,
+    },
 
     #[error("env server did not answer `{op}` within {secs:.0} s; it was killed{}", tail(.stderr))]
-    Timeout { op: String, secs: f64, stderr: String },
+    Timeout {
+        op: String,
+        secs: f64,
+        stderr: String,
+    },
 
     #[error("env server protocol error during `{op}`: {message}{}", tail(.stderr))]
-    Protocol { op: String, message: String, stderr: String },
+    Protocol {
+        op: String,
+        message: String,
+        stderr: String,
+    },
 
     #[error("env server speaks protocol {got}, this client speaks {expected}; update python/ and the heetr binary together")]
     Version { expected: u64, got: u64 },
 
     /// The server answered with an error reply (`kind` as in docs/ENV_PROTOCOL.md).
     #[error("env server rejected `{op}`: {message} [{kind}]")]
-    Server { op: String, kind: String, message: String },
+    Server {
+        op: String,
+        kind: String,
+        message: String,
+    },
 
     #[error("env server was already closed or failed; start a new one")]
     Closed,
@@ -58,9 +77,13 @@ fn tail(stderr: &str) -> String {
 
 fn fmt_paths(p: &[PathBuf]) -> String {
     if p.is_empty() {
-        return "nothing (no repository found above the current directory or the executable)".into();
+        return "nothing (no repository found above the current directory or the executable)"
+            .into();
     }
-    p.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+    p.iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 pub type Result<T, E = EnvError> = std::result::Result<T, E>;

@@ -31,8 +31,8 @@ pub mod protocol;
 pub mod python;
 
 pub use client::{
-    CameraInfo, EnvClient, EnvInfo, GlBackend, GlChoice, Hello, Image, MakeSpec, Observation, ServerConfig,
-    Split, Timeouts, VariationInfo,
+    CameraInfo, EnvClient, EnvInfo, GlBackend, GlChoice, Hello, Image, MakeSpec, Observation,
+    ServerConfig, Split, Timeouts, VariationInfo,
 };
 pub use error::{EnvError, Result};
 pub use pool::EnvPool;

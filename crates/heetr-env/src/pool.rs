@@ -15,8 +15,13 @@ impl EnvPool {
     /// servers already started are shut down.
     pub fn spawn(cfg: &ServerConfig, k: usize) -> Result<EnvPool> {
         let results: Vec<Result<EnvClient>> = std::thread::scope(|s| {
-            let handles: Vec<_> = (0..k.max(1)).map(|_| s.spawn(|| EnvClient::spawn(cfg))).collect();
-            handles.into_iter().map(|h| h.join().expect("spawn thread panicked")).collect()
+            let handles: Vec<_> = (0..k.max(1))
+                .map(|_| s.spawn(|| EnvClient::spawn(cfg)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("spawn thread panicked"))
+                .collect()
         });
         let mut clients = Vec::with_capacity(results.len());
         for r in results {

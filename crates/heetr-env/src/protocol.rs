@@ -67,7 +67,12 @@ impl Blob {
         for v in values {
             data.extend_from_slice(&v.to_le_bytes());
         }
-        Blob { name: name.into(), dtype: Dtype::F64, shape: vec![values.len()], data }
+        Blob {
+            name: name.into(),
+            dtype: Dtype::F64,
+            shape: vec![values.len()],
+            data,
+        }
     }
 
     /// The elements as f64 (f32 widened); None for integer blobs.
@@ -103,7 +108,10 @@ impl Message {
             Value::Object(m) => m,
             other => panic!("message header must be a JSON object, got {other}"),
         };
-        Message { header, blobs: Vec::new() }
+        Message {
+            header,
+            blobs: Vec::new(),
+        }
     }
 
     pub fn with_blob(mut self, blob: Blob) -> Message {
@@ -165,7 +173,9 @@ impl Message {
         let mut body = vec![0u8; body_len];
         let got = read_full(r, &mut body)?;
         if got != body_len {
-            return Err(bad(format!("stream ended after {got} of {body_len} body bytes")));
+            return Err(bad(format!(
+                "stream ended after {got} of {body_len} body bytes"
+            )));
         }
         Message::decode_body(body).map(Some)
     }
@@ -173,7 +183,10 @@ impl Message {
     fn decode_body(body: Vec<u8>) -> io::Result<Message> {
         let header_len = u32::from_le_bytes(body[0..4].try_into().expect("4 bytes")) as usize;
         if header_len > body.len() - 4 {
-            return Err(bad(format!("header length {header_len} exceeds body length {}", body.len())));
+            return Err(bad(format!(
+                "header length {header_len} exceeds body length {}",
+                body.len()
+            )));
         }
         let header: Value = serde_json::from_slice(&body[4..4 + header_len])
             .map_err(|e| bad(format!("header is not JSON: {e}")))?;
@@ -189,7 +202,10 @@ impl Message {
         let mut off = 4 + header_len;
         for spec in specs {
             let name = spec.get("name").and_then(Value::as_str);
-            let dtype = spec.get("dtype").and_then(Value::as_str).and_then(Dtype::parse);
+            let dtype = spec
+                .get("dtype")
+                .and_then(Value::as_str)
+                .and_then(Dtype::parse);
             let shape: Option<Vec<usize>> = spec
                 .get("shape")
                 .and_then(Value::as_array)
@@ -202,13 +218,23 @@ impl Message {
                 .try_fold(dtype.size(), |acc, &d| acc.checked_mul(d))
                 .ok_or_else(|| bad(format!("blob {name:?} is too large")))?;
             if off + n > body.len() {
-                return Err(bad(format!("blob {name:?} runs past the end of the message")));
+                return Err(bad(format!(
+                    "blob {name:?} runs past the end of the message"
+                )));
             }
-            blobs.push(Blob { name: name.to_string(), dtype, shape, data: body[off..off + n].to_vec() });
+            blobs.push(Blob {
+                name: name.to_string(),
+                dtype,
+                shape,
+                data: body[off..off + n].to_vec(),
+            });
             off += n;
         }
         if off != body.len() {
-            return Err(bad(format!("{} trailing bytes after the blobs", body.len() - off)));
+            return Err(bad(format!(
+                "{} trailing bytes after the blobs",
+                body.len() - off
+            )));
         }
         Ok(Message { header, blobs })
     }
@@ -238,14 +264,22 @@ mod tests {
 
     #[test]
     fn round_trip_with_blobs() {
-        let img = Blob { name: "image/corner".into(), dtype: Dtype::U8, shape: vec![2, 3, 3], data: (0..18).collect() };
+        let img = Blob {
+            name: "image/corner".into(),
+            dtype: Dtype::U8,
+            shape: vec![2, 3, 3],
+            data: (0..18).collect(),
+        };
         let m = Message::new(serde_json::json!({"op": "step", "x": 1}))
             .with_blob(Blob::f64s("action", &[0.1, -1.0, f64::MIN_POSITIVE, 1e300]))
             .with_blob(img.clone());
         let bytes = m.encode();
         let back = Message::read_from(&mut &bytes[..]).unwrap().unwrap();
         assert_eq!(back, m);
-        assert_eq!(back.blob("action").unwrap().to_f64().unwrap(), vec![0.1, -1.0, f64::MIN_POSITIVE, 1e300]);
+        assert_eq!(
+            back.blob("action").unwrap().to_f64().unwrap(),
+            vec![0.1, -1.0, f64::MIN_POSITIVE, 1e300]
+        );
         assert_eq!(back.blob("image/corner").unwrap(), &img);
     }
 

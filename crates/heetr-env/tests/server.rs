@@ -5,30 +5,48 @@ use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use heetr_env::{EnvClient, EnvError, GlBackend, GlChoice, MakeSpec, PythonEnv, ServerConfig, Split, Timeouts};
+use heetr_env::{
+    EnvClient, EnvError, GlBackend, GlChoice, MakeSpec, PythonEnv, ServerConfig, Split, Timeouts,
+};
 
 fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).ancestors().nth(2).unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .ancestors()
+        .nth(2)
+        .unwrap()
+        .to_path_buf()
 }
 
 fn fake_server(dir: &Path, body: &str) -> ServerConfig {
     let path = dir.join("fake-python");
     std::fs::write(&path, format!("#!/bin/sh\n{body}\n")).unwrap();
     std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let mut cfg = ServerConfig::new(PythonEnv { python: path, package_dir: None });
+    let mut cfg = ServerConfig::new(PythonEnv {
+        python: path,
+        package_dir: None,
+    });
     cfg.gl = GlChoice::Fixed(GlBackend::Egl);
-    cfg.timeouts = Timeouts { startup: Duration::from_secs(2), ..Timeouts::default() };
+    cfg.timeouts = Timeouts {
+        startup: Duration::from_secs(2),
+        ..Timeouts::default()
+    };
     cfg
 }
 
 #[test]
 fn dead_server_reports_exit_and_stderr() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = fake_server(dir.path(), "echo 'ModuleNotFoundError: No module named heetr_env' >&2; exit 3");
+    let cfg = fake_server(
+        dir.path(),
+        "echo 'ModuleNotFoundError: No module named heetr_env' >&2; exit 3",
+    );
     let err = EnvClient::spawn(&cfg).unwrap_err();
     let msg = err.to_string();
     assert!(matches!(err, EnvError::ServerDied { .. }), "{msg}");
-    assert!(msg.contains("exit status: 3") && msg.contains("No module named heetr_env"), "{msg}");
+    assert!(
+        msg.contains("exit status: 3") && msg.contains("No module named heetr_env"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -39,13 +57,19 @@ fn silent_server_times_out_instead_of_hanging() {
     let err = EnvClient::spawn(&cfg).unwrap_err();
     assert!(t0.elapsed() < Duration::from_secs(10));
     let msg = err.to_string();
-    assert!(matches!(err, EnvError::Timeout { .. }) && msg.contains("starting"), "{msg}");
+    assert!(
+        matches!(err, EnvError::Timeout { .. }) && msg.contains("starting"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn garbage_output_is_a_protocol_error() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = fake_server(dir.path(), "printf 'hello world, not a frame'; exec sleep 30");
+    let cfg = fake_server(
+        dir.path(),
+        "printf 'hello world, not a frame'; exec sleep 30",
+    );
     let err = EnvClient::spawn(&cfg).unwrap_err();
     assert!(matches!(err, EnvError::Protocol { .. }), "{err}");
 }
@@ -59,10 +83,16 @@ fn missing_python_is_a_clear_error() {
 fn real_config() -> Option<ServerConfig> {
     let py = repo_root().join(".venv/bin/python");
     if !py.exists() {
-        eprintln!("skipping: {} missing (run scripts/setup_python.sh)", py.display());
+        eprintln!(
+            "skipping: {} missing (run scripts/setup_python.sh)",
+            py.display()
+        );
         return None;
     }
-    Some(ServerConfig::new(PythonEnv { python: py, package_dir: Some(repo_root().join("python")) }))
+    Some(ServerConfig::new(PythonEnv {
+        python: py,
+        package_dir: Some(repo_root().join("python")),
+    }))
 }
 
 fn door_lock(cameras: &[&str], max_steps: u32) -> MakeSpec {
@@ -90,7 +120,10 @@ fn metaworld_round_trip_determinism_and_errors() {
     bad.task = "no-such-task".into();
     let err = env.make(&bad).unwrap_err();
     assert_eq!(err.server_kind(), Some("unknown_task"), "{err}");
-    assert!(err.to_string().contains("door-lock-v3"), "lists the known tasks: {err}");
+    assert!(
+        err.to_string().contains("door-lock-v3"),
+        "lists the known tasks: {err}"
+    );
     let err = env.make(&door_lock(&["nope"], 10)).unwrap_err();
     assert_eq!(err.server_kind(), Some("unknown_camera"), "{err}");
 
@@ -99,14 +132,28 @@ fn metaworld_round_trip_determinism_and_errors() {
     assert_eq!(info.action_dim, 4);
     assert_eq!(info.proprio_names.len(), 8);
     assert_eq!(info.control_hz, 80.0);
-    assert!(info.cameras[0].rotated_180, "corner renders upside down and is rotated");
+    assert!(
+        info.cameras[0].rotated_180,
+        "corner renders upside down and is rotated"
+    );
     assert!(info.versions.get("mujoco").is_some_and(|v| v == "3.3.0"));
 
     let o1 = env.reset(Split::Train, 2, true).unwrap();
     assert_eq!(o1.images.len(), 2);
-    assert_eq!((o1.images[0].height, o1.images[0].width, o1.images[0].data.len()), (32, 40, 32 * 40 * 3));
+    assert_eq!(
+        (
+            o1.images[0].height,
+            o1.images[0].width,
+            o1.images[0].data.len()
+        ),
+        (32, 40, 32 * 40 * 3)
+    );
     assert_eq!(o1.proprio.len(), 8);
-    assert_eq!(o1.proprio[0..4], o1.proprio[4..8], "after reset prev == cur");
+    assert_eq!(
+        o1.proprio[0..4],
+        o1.proprio[4..8],
+        "after reset prev == cur"
+    );
     let a = o1.expert_action.clone().unwrap();
     assert_eq!(a.len(), 4);
     let v = o1.variation.clone().unwrap();
@@ -143,9 +190,16 @@ fn killed_server_is_reported_not_hung() {
     env.make(&door_lock(&[], 10)).unwrap();
     env.reset(Split::Train, 0, false).unwrap();
     // SAFETY-free kill of our own child by pid
-    std::process::Command::new("kill").arg("-9").arg(env.pid().to_string()).status().unwrap();
+    std::process::Command::new("kill")
+        .arg("-9")
+        .arg(env.pid().to_string())
+        .status()
+        .unwrap();
     let err = env.step(&[0.0; 4], false).unwrap_err();
     assert!(matches!(err, EnvError::ServerDied { .. }), "{err}");
     assert!(err.to_string().contains("signal: 9"), "{err}");
-    assert!(matches!(env.step(&[0.0; 4], false).unwrap_err(), EnvError::Closed));
+    assert!(matches!(
+        env.step(&[0.0; 4], false).unwrap_err(),
+        EnvError::Closed
+    ));
 }

@@ -1,0 +1,341 @@
+//! `heetr collect metaworld` end to end against the real env server. Needs `<repo>/.venv`
+//! (CI runs scripts/setup_python.sh first); without it these tests say so and pass vacuously.
+//! Episodes are capped at a few steps: CI has 2 cores.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use heetr_data::EpisodeReader;
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .ancestors()
+        .nth(2)
+        .unwrap()
+        .to_path_buf()
+}
+
+fn venv_python() -> Option<PathBuf> {
+    let py = repo_root().join(".venv/bin/python");
+    if py.exists() {
+        Some(py)
+    } else {
+        eprintln!(
+            "skipping: {} missing (run scripts/setup_python.sh)",
+            py.display()
+        );
+        None
+    }
+}
+
+fn heetr(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_heetr"))
+        .args(args)
+        .env_remove("HEETR_PYTHON")
+        .current_dir(repo_root())
+        .output()
+        .expect("run heetr");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "heetr panicked: {stderr}");
+    out
+}
+
+fn collect(out: &Path, extra: &[&str]) -> Output {
+    let out_s = out.to_str().unwrap();
+    let mut args = vec![
+        "collect",
+        "metaworld",
+        "--tasks",
+        "door-unlock",
+        "--max-steps",
+        "12",
+        "--resolution",
+        "24",
+        "--noise",
+        "0.1",
+        "--out",
+        out_s,
+    ];
+    for (flag, default) in [("--seed", "7"), ("--episodes", "2")] {
+        if !extra.contains(&flag) {
+            args.extend_from_slice(&[flag, default]);
+        }
+    }
+    args.extend_from_slice(extra);
+    heetr(&args)
+}
+
+fn ok(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "heetr failed ({}):\nstdout: {}\nstderr: {}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).to_string()
+}
+
+fn fails(o: &Output, needle: &str) {
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success(),
+        "expected failure, got success; stderr: {stderr}"
+    );
+    assert!(stderr.contains(needle), "stderr lacks {needle:?}: {stderr}");
+    assert!(!stderr.contains("RUST_BACKTRACE"), "{stderr}");
+}
+
+fn episodes(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn ms_and_md_episodes_validate_are_deterministic_and_resume() {
+    let Some(_py) = venv_python() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let a_ms = tmp.path().join("a/ms");
+    let a_md = tmp.path().join("a/md");
+    let b_ms = tmp.path().join("b/ms");
+
+    ok(&collect(&a_ms, &[]));
+    ok(&collect(&a_md, &["--modalities", "video"]));
+    ok(&collect(&b_ms, &["--workers", "2"]));
+
+    // valid episodes with the right presence flags
+    for dir in [&a_ms, &a_md] {
+        ok(&heetr(&["data", "validate", dir.to_str().unwrap()]));
+    }
+    let ms = episodes(&a_ms);
+    let md = episodes(&a_md);
+    assert_eq!((ms.len(), md.len()), (2, 2));
+    for p in &ms {
+        let r = EpisodeReader::open(p).unwrap();
+        let m = r.meta();
+        assert!(
+            m.has.video && m.has.proprio && m.has.action,
+            "{}: {:?}",
+            p.display(),
+            m.has
+        );
+        assert_eq!(m.info.task, "door-unlock-v3");
+        assert_eq!(m.info.extra.get("split").map(String::as_str), Some("train"));
+        assert!(m.info.extra.contains_key("rand_vec"));
+        assert_eq!(
+            m.info.versions.get("mujoco").map(String::as_str),
+            Some("3.3.0")
+        );
+        assert_eq!(m.num_steps, 13, "12 actions -> 13 observations");
+        let d = r.decode().unwrap();
+        assert_eq!(d.proprio.as_ref().unwrap().len(), 13 * 8);
+        assert_eq!(d.action.as_ref().unwrap().len(), 13 * 4);
+        assert!(d
+            .action
+            .as_ref()
+            .unwrap()
+            .iter()
+            .all(|a| (-1.0..=1.0).contains(a)));
+        assert_eq!(d.frames[0].len(), 13 * 24 * 24 * 3);
+    }
+    for p in &md {
+        let r = EpisodeReader::open(p).unwrap();
+        let m = r.meta();
+        assert!(
+            m.has.video && !m.has.proprio && !m.has.action,
+            "{}: {:?}",
+            p.display(),
+            m.has
+        );
+        assert!(m.info.proprio.is_none() && m.info.action.is_none());
+        let d = r.decode().unwrap();
+        assert!(d.proprio.is_none() && d.action.is_none());
+    }
+    // variations differ between episodes
+    let v: Vec<_> = ms
+        .iter()
+        .map(|p| EpisodeReader::open(p).unwrap().meta().info.variation)
+        .collect();
+    assert_eq!(v, vec![Some(0), Some(1)]);
+
+    // determinism: same seed, another run (and another worker count), same payload
+    let decode = |p: &Path| EpisodeReader::open(p).unwrap().decode().unwrap();
+    let b = episodes(&b_ms);
+    assert_eq!(b.len(), 2);
+    for (pa, pb) in ms.iter().zip(&b) {
+        assert_eq!(pa.file_name(), pb.file_name());
+        let (da, db) = (decode(pa), decode(pb));
+        assert_eq!(da.frames, db.frames, "{}", pa.display());
+        assert_eq!(da.proprio, db.proprio);
+        assert_eq!(da.action, db.action);
+        assert_eq!(da.goals, db.goals);
+        assert_eq!(da.meta.info, db.meta.info);
+    }
+    // the MD episodes are the same rollouts without the low-dim channels
+    assert_eq!(decode(&md[0]).frames, decode(&ms[0]).frames);
+    // another seed gives other noise
+    let c_ms = tmp.path().join("c/ms");
+    ok(&collect(&c_ms, &["--seed", "8", "--episodes", "1"]));
+    assert_ne!(decode(&episodes(&c_ms)[0]).action, decode(&ms[0]).action);
+
+    // resume: a complete dataset is left alone; a missing or broken episode is made again
+    let reference = decode(&ms[1]);
+    std::fs::remove_file(&ms[1]).unwrap();
+    let f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&ms[0])
+        .unwrap();
+    f.set_len(100).unwrap();
+    drop(f);
+    let stdout = ok(&collect(&a_ms, &[]));
+    assert!(stdout.contains("2 episodes (0 already there)"), "{stdout}");
+    assert_eq!(decode(&ms[1]).action, reference.action);
+    let stdout = ok(&collect(&a_ms, &[]));
+    assert!(
+        stdout.contains("2 episodes (2 already there)") && stdout.contains("rolled out 0 steps"),
+        "{stdout}"
+    );
+    let stdout = ok(&collect(&a_ms, &["--episodes", "3"]));
+    assert!(stdout.contains("3 episodes (2 already there)"), "{stdout}");
+
+    // rerunning into the same directory with other settings is refused
+    fails(&collect(&a_ms, &["--seed", "9"]), "different settings");
+}
+
+#[test]
+fn only_successful_keeps_successes() {
+    let Some(_py) = venv_python() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("succ");
+    // door-unlock succeeds in ~50 steps; a 12-step cap fails every attempt, so nothing is kept
+    // and the attempt cap ends the run with a warning, not an endless loop
+    let o = heetr(&[
+        "collect",
+        "metaworld",
+        "--tasks",
+        "door-unlock",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "3",
+        "--resolution",
+        "16",
+        "--modalities",
+        "proprio,action",
+        "--only-successful",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stdout = ok(&o);
+    assert!(stdout.contains("0 episodes"), "{stdout}");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("only 0 of 1 episodes succeeded"));
+    assert!(episodes(&out).is_empty());
+    // the failed attempts are remembered: a rerun rolls nothing out
+    let stdout = ok(&heetr(&[
+        "collect",
+        "metaworld",
+        "--tasks",
+        "door-unlock",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "3",
+        "--resolution",
+        "16",
+        "--modalities",
+        "proprio,action",
+        "--only-successful",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(stdout.contains("rolled out 0 steps"), "{stdout}");
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("x");
+    let out_s = out.to_str().unwrap();
+    fails(
+        &heetr(&[
+            "collect",
+            "metaworld",
+            "--tasks",
+            "door-unlock",
+            "--modalities",
+            "video,depth",
+            "--out",
+            out_s,
+        ]),
+        "unknown modality `depth`",
+    );
+    fails(
+        &heetr(&[
+            "collect",
+            "metaworld",
+            "--tasks",
+            "door-unlock",
+            "--python",
+            "/nonexistent/bin/python",
+            "--out",
+            out_s,
+        ]),
+        "setup_python.sh",
+    );
+    fails(
+        &heetr(&[
+            "collect",
+            "metaworld",
+            "--tasks",
+            "door-unlock",
+            "--max-steps",
+            "501",
+            "--out",
+            out_s,
+        ]),
+        "--max-steps",
+    );
+    let file = tmp.path().join("a-file");
+    std::fs::write(&file, b"").unwrap();
+    let under_file = file.join("sub");
+    fails(
+        &heetr(&[
+            "collect",
+            "metaworld",
+            "--tasks",
+            "door-unlock",
+            "--out",
+            under_file.to_str().unwrap(),
+        ]),
+        "cannot create the output directory",
+    );
+    if venv_python().is_some() {
+        fails(
+            &heetr(&[
+                "collect",
+                "metaworld",
+                "--tasks",
+                "door-unlok",
+                "--out",
+                out_s,
+            ]),
+            "unknown Meta-World task `door-unlok`",
+        );
+        fails(
+            &heetr(&[
+                "collect",
+                "metaworld",
+                "--benchmark",
+                "ml99",
+                "--out",
+                out_s,
+            ]),
+            "unknown benchmark `ml99`",
+        );
+    }
+}
