@@ -43,6 +43,11 @@ fi
 
 # 2. The venv (python3-venv is needed on Debian for `python3 -m venv`).
 if [ ! -x "$VENV/bin/python" ]; then
+  if ! command -v "$PY" >/dev/null && command -v apt-get >/dev/null && [ "$(id -u)" -eq 0 ]; then
+    say "installing python3 python3-venv"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends python3 python3-venv
+  fi
+  command -v "$PY" >/dev/null || { say "no $PY found: install Python >= 3.10 (or set PYTHON=...)"; exit 1; }
   if ! "$PY" -m venv --help >/dev/null 2>&1 || ! "$PY" -c 'import ensurepip' >/dev/null 2>&1; then
     if command -v apt-get >/dev/null && [ "$(id -u)" -eq 0 ]; then
       say "installing python3-venv"

@@ -201,7 +201,7 @@ fn metaworld(args: MetaworldArgs) -> Result<()> {
     let mut cfg = ServerConfig::new(python);
     cfg.probe_gl = true;
     let mut first = EnvClient::spawn(&cfg).context("starting the env server")?;
-    let (benchmarks, _versions) = first.tasks("metaworld")?;
+    let benchmarks = first.tasks("metaworld")?.benchmarks;
     let all = benchmarks.get("all").cloned().unwrap_or_default();
     let resolve = |t: &str| -> Result<String> {
         let name = if t.ends_with("-v3") {
@@ -292,6 +292,13 @@ fn metaworld(args: MetaworldArgs) -> Result<()> {
     summary.print(&plans, started.elapsed().as_secs_f64());
     if let Some(err) = summary.error {
         return Err(err);
+    }
+    for (p, states) in plans.iter().zip(&summary.per_plan) {
+        if states.iter().all(|t| t.kept == 0) {
+            continue; // nothing to index
+        }
+        heetr_data::dataset::Dataset::open_reporting(&p.dir, true)
+            .with_context(|| format!("indexing {}", p.dir.display()))?;
     }
     for s in &summary.short {
         eprintln!("warning: {s}");
@@ -599,7 +606,10 @@ struct Done {
 #[derive(Debug, Clone, Copy)]
 struct EpisodeOutcome {
     success: bool,
+    /// Observations recorded (actions taken + 1).
     steps: u32,
+    /// Actions sent to the simulator.
+    actions: u32,
     /// Bytes of the written file (0 when nothing was kept).
     bytes: u64,
     kept: bool,
@@ -734,7 +744,7 @@ fn collect(clients: Vec<EnvClient>, plans: &[Plan], s: &Settings) -> Result<Summ
             Ok(o) => {
                 st.attempts += 1;
                 att_total += 1;
-                steps_rolled += o.steps as u64;
+                steps_rolled += o.actions as u64;
                 if o.success {
                     st.successes += 1;
                     succ_total += 1;
@@ -985,6 +995,7 @@ fn run_episode(
         return Ok(EpisodeOutcome {
             success,
             steps: recorded,
+            actions: recorded - 1,
             bytes: 0,
             kept: false,
         });
@@ -999,6 +1010,7 @@ fn run_episode(
     Ok(EpisodeOutcome {
         success,
         steps: recorded,
+        actions: recorded - 1,
         bytes,
         kept: true,
     })

@@ -111,6 +111,10 @@ fn ms_and_md_episodes_validate_are_deterministic_and_resume() {
     // valid episodes with the right presence flags
     for dir in [&a_ms, &a_md] {
         ok(&heetr(&["data", "validate", dir.to_str().unwrap()]));
+        assert!(
+            dir.join("manifest.json").is_file(),
+            "collect indexes the dataset"
+        );
     }
     let ms = episodes(&a_ms);
     let md = episodes(&a_md);

@@ -210,6 +210,14 @@ pub struct Observation {
     pub variation: Option<VariationInfo>,
 }
 
+/// What `tasks` reports: benchmark name -> task names, and the suite's package versions.
+#[derive(Debug, Clone, Deserialize)]
+pub struct SuiteTasks {
+    pub benchmarks: BTreeMap<String, Vec<String>>,
+    #[serde(default)]
+    pub versions: BTreeMap<String, String>,
+}
+
 /// A running env server.
 pub struct EnvClient {
     child: Child,
@@ -377,24 +385,14 @@ impl EnvClient {
     }
 
     /// Task lists of a suite's benchmarks (`ml45-train`, `ml45-test`, ..., `all`) and its versions.
-    pub fn tasks(
-        &mut self,
-        suite: &str,
-    ) -> Result<(BTreeMap<String, Vec<String>>, BTreeMap<String, String>)> {
-        #[derive(Deserialize)]
-        struct Tasks {
-            benchmarks: BTreeMap<String, Vec<String>>,
-            #[serde(default)]
-            versions: BTreeMap<String, String>,
-        }
+    pub fn tasks(&mut self, suite: &str) -> Result<SuiteTasks> {
         let t = self.timeouts.make;
         let reply = self.request(
             "tasks",
             Message::new(json!({"op": "tasks", "suite": suite})),
             t,
         )?;
-        let tasks: Tasks = parse_header(&reply, "tasks")?;
-        Ok((tasks.benchmarks, tasks.versions))
+        parse_header(&reply, "tasks")
     }
 
     /// Build the env (replacing any previous one in this server).

@@ -32,7 +32,7 @@ pub mod python;
 
 pub use client::{
     CameraInfo, EnvClient, EnvInfo, GlBackend, GlChoice, Hello, Image, MakeSpec, Observation,
-    ServerConfig, Split, Timeouts, VariationInfo,
+    ServerConfig, Split, SuiteTasks, Timeouts, VariationInfo,
 };
 pub use error::{EnvError, Result};
 pub use pool::EnvPool;
