@@ -1,0 +1,57 @@
+//! `heetr`: the thin command-line edge. Parsing, progress bars and wiring live here; the work lives
+//! in the library crates.
+
+mod collect;
+mod data;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "heetr",
+    version,
+    about = "Heteromodal pretraining for robot manipulation"
+)]
+struct Cli {
+    /// Log filter (tracing syntax), e.g. `info`, `heetr_data=debug`.
+    #[arg(long, global = true, default_value = "warn", env = "HEETR_LOG")]
+    log: String,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Inspect, validate and index episode files and datasets.
+    #[command(subcommand)]
+    Data(data::DataCmd),
+    /// Roll scripted experts out in simulation and write MCAP episodes.
+    #[command(subcommand)]
+    Collect(collect::CollectCmd),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::new(&cli.log))
+        .with_writer(std::io::stderr)
+        .init();
+    let result = match cli.cmd {
+        Cmd::Data(cmd) => data::run(cmd),
+        Cmd::Collect(cmd) => collect::run(cmd),
+    };
+    if let Err(err) = result {
+        // One clear message, no backtrace: user mistakes are not crashes.
+        eprintln!("error: {err:#}");
+        std::process::exit(exit_code(&err));
+    }
+}
+
+/// Exit 1 for "the data has problems" (validate), 2 for everything else.
+fn exit_code(err: &anyhow::Error) -> i32 {
+    if err.downcast_ref::<data::ProblemsFound>().is_some() {
+        1
+    } else {
+        2
+    }
+}
