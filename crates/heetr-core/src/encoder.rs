@@ -71,6 +71,10 @@ impl Norm {
     }
 }
 
+/// Output maps of at most this many pixels use [`conv2d_gemm`] (measured faster there on
+/// burn-flex; see docs/BENCHMARKS.md). 0 disables it. Same maths, same parameters.
+pub const GEMM_CONV_MAX_PIXELS: usize = 9;
+
 /// Conv followed by a norm (conv bias only when there is no norm).
 #[derive(Module, Debug)]
 pub struct ConvNorm {
@@ -78,6 +82,12 @@ pub struct ConvNorm {
     pub conv: Conv2d,
     /// Its normalisation.
     pub norm: Norm,
+    /// Stride (for the GEMM path).
+    pub stride: usize,
+    /// Padding (for the GEMM path).
+    pub pad: usize,
+    /// Compute with [`conv2d_gemm`] instead of burn's conv2d (small output maps).
+    pub gemm: bool,
 }
 
 impl ConvNorm {
@@ -100,11 +110,28 @@ impl ConvNorm {
         Self {
             conv,
             norm: Norm::new(norm, groups, cout, device),
+            stride,
+            pad,
+            gemm: false,
         }
     }
 
+    /// Chooses the compute path from the input side `hw`; returns the output side.
+    fn plan(mut self, hw: usize) -> (Self, usize) {
+        let k = self.conv.weight.dims()[2];
+        let out = (hw + 2 * self.pad - k) / self.stride + 1;
+        self.gemm = out * out <= GEMM_CONV_MAX_PIXELS;
+        (self, out)
+    }
+
     fn forward(&self, x: Tensor<4>, train: bool) -> Tensor<4> {
-        self.norm.forward(self.conv.forward(x), train)
+        let y = if self.gemm {
+            let bias = self.conv.bias.as_ref().map(|b| b.val());
+            conv2d_gemm(x, self.conv.weight.val(), bias, self.stride, self.pad)
+        } else {
+            self.conv.forward(x)
+        };
+        self.norm.forward(y, train)
     }
 }
 
@@ -162,7 +189,8 @@ impl CameraEncoder {
         let (n, g) = (cfg.norm, cfg.norm_groups);
         let (stem, pool, blocks, convs, c_out) = match cfg.encoder {
             EncoderKind::Resnet18 => {
-                let stem = ConvNorm::new(3, 64, 7, 2, 3, n, g, device);
+                let (stem, hw) = ConvNorm::new(3, 64, 7, 2, 3, n, g, device).plan(cfg.crop_size);
+                let mut hw = (hw + 2 - 3) / 2 + 1; // max-pool 3x3/2, pad 1
                 let pool = MaxPool2dConfig::new([3, 3])
                     .with_strides([2, 2])
                     .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
@@ -172,13 +200,16 @@ impl CameraEncoder {
                 for (i, cout) in [64, 128, 256, 512].into_iter().enumerate() {
                     for j in 0..2 {
                         let stride = if i > 0 && j == 0 { 2 } else { 1 };
-                        let down = (stride != 1 || cin != cout)
-                            .then(|| ConvNorm::new(cin, cout, 1, stride, 0, n, g, device));
-                        blocks.push(BasicBlock {
-                            c1: ConvNorm::new(cin, cout, 3, stride, 1, n, g, device),
-                            c2: ConvNorm::new(cout, cout, 3, 1, 1, n, g, device),
-                            down,
+                        let down = (stride != 1 || cin != cout).then(|| {
+                            ConvNorm::new(cin, cout, 1, stride, 0, n, g, device)
+                                .plan(hw)
+                                .0
                         });
+                        let (c1, out) =
+                            ConvNorm::new(cin, cout, 3, stride, 1, n, g, device).plan(hw);
+                        let (c2, _) = ConvNorm::new(cout, cout, 3, 1, 1, n, g, device).plan(out);
+                        blocks.push(BasicBlock { c1, c2, down });
+                        hw = out;
                         cin = cout;
                     }
                 }
@@ -323,6 +354,34 @@ mod tests {
     use super::*;
 
     #[test]
+    fn gemm_conv_equals_burn_conv() {
+        use burn::tensor::module::conv2d;
+        use burn::tensor::ops::ConvOptions;
+        use burn::tensor::Distribution;
+        let dev = Device::flex();
+        for (c, o, hw, k, s, p) in [
+            (3, 4, 7, 3, 1, 1),
+            (4, 5, 6, 3, 2, 1),
+            (4, 6, 5, 1, 2, 0),
+            (2, 3, 9, 7, 2, 3),
+        ] {
+            let x = Tensor::<4>::random([2, c, hw, hw], Distribution::Normal(0.0, 1.0), &dev);
+            let w = Tensor::<4>::random([o, c, k, k], Distribution::Normal(0.0, 1.0), &dev);
+            let bias = Tensor::<1>::random([o], Distribution::Normal(0.0, 1.0), &dev);
+            let a = conv2d(
+                x.clone(),
+                w.clone(),
+                Some(bias.clone()),
+                ConvOptions::new([s, s], [p, p], [1, 1], 1),
+            );
+            let b = conv2d_gemm(x, w, Some(bias), s, p);
+            assert_eq!(a.dims(), b.dims());
+            let d: f32 = (a - b).abs().max().into_scalar();
+            assert!(d < 1e-4, "{d}");
+        }
+    }
+
+    #[test]
     fn centre_crop_picks_the_middle_and_scales() {
         // 1 frame 4x4, value = pixel index, crop 2 -> rows 1..3, cols 1..3.
         let mut d = vec![0u8; 4 * 4 * 3];
@@ -337,4 +396,58 @@ mod tests {
         assert!((o[4] - (5.0 * 3.0 + 1.0) / 255.0).abs() < 1e-6); // channel 1 plane
         assert!((o[3] - (10.0 * 3.0) / 255.0).abs() < 1e-6); // (y=2,x=2)
     }
+}
+
+/// Convolution as one batch-folded GEMM: `k*k` strided slices of the padded input form the
+/// im2col matrix `[B*Ho*Wo, C*k*k]`, multiplied once by the `[C*k*k, O]` weight. burn-flex runs
+/// convs per image with the weight re-packed each time, which is slow when Ho*Wo is small (the
+/// deep ResNet layers); this path is differentiable through plain slices and one matmul.
+pub fn conv2d_gemm(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    stride: usize,
+    pad: usize,
+) -> Tensor<4> {
+    use burn::tensor::ops::PadMode;
+    use burn::tensor::Slice;
+    let [b, c, h, w] = x.dims();
+    let [o, _, k, _] = weight.dims();
+    let ho = (h + 2 * pad - k) / stride + 1;
+    let wo = (w + 2 * pad - k) / stride + 1;
+    let xp = if pad > 0 {
+        x.pad((pad, pad, pad, pad), PadMode::Constant(0.0))
+    } else {
+        x
+    };
+    let y = if k == 1 && stride == 1 {
+        xp.permute([0, 2, 3, 1]).reshape([b * ho * wo, c])
+    } else {
+        let mut cols = Vec::with_capacity(k * k);
+        for dy in 0..k {
+            for dx in 0..k {
+                let sy = Slice::new(
+                    dy as isize,
+                    Some((dy + stride * (ho - 1) + 1) as isize),
+                    stride as isize,
+                );
+                let sx = Slice::new(
+                    dx as isize,
+                    Some((dx + stride * (wo - 1) + 1) as isize),
+                    stride as isize,
+                );
+                cols.push(xp.clone().slice([Slice::full(), Slice::full(), sy, sx]));
+            }
+        }
+        // [B, C, k*k, Ho, Wo] -> [B, Ho, Wo, C, k*k]: row = output pixel, column = (c, ky, kx),
+        // the order of the weight's flattened [C, k, k].
+        Tensor::stack::<5>(cols, 2)
+            .permute([0, 3, 4, 1, 2])
+            .reshape([b * ho * wo, c * k * k])
+    };
+    let mut y = y.matmul(weight.reshape([o, c * k * k]).transpose());
+    if let Some(bias) = bias {
+        y = y + bias.reshape([1, o]);
+    }
+    y.reshape([b, ho, wo, o]).permute([0, 3, 1, 2])
 }

@@ -270,3 +270,24 @@ fn bad_inputs_are_errors_not_panics() {
     bad.heads = 3;
     assert!(Heetr::new(&bad, &dev()).is_err());
 }
+
+#[test]
+fn paper_sized_model_runs_with_batchnorm_and_groupnorm() {
+    // The real ResNet-18 trunk on 76x76 crops (512x3x3 maps), a short window to stay fast.
+    for norm in [heetr_core::NormKind::Batch, heetr_core::NormKind::Group] {
+        let cfg = heetr_core::ModelConfig {
+            window: 2,
+            layers: 1,
+            norm,
+            ..heetr_core::ModelConfig::default()
+        };
+        let m = Heetr::new(&cfg, &Device::flex().autodiff()).unwrap();
+        let i = random_input(&cfg, 2, 9);
+        let o = m.forward(&i, true).unwrap();
+        assert_eq!(o.action_pred.dims(), [2, 2, cfg.action_dim]);
+        assert_eq!(o.embed_pred.dims(), [2, 2, 64]);
+        let l = losses(&o, &i, LossWeights::default(), true);
+        let v: f32 = l.total.into_scalar();
+        assert!(v.is_finite());
+    }
+}
