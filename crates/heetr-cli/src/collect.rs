@@ -933,6 +933,7 @@ fn run_episode(
         }
     }
     let path = episode_file(plan, task, s.split, attempt);
+    remove_stale_temps(&path);
     let mut writer = EpisodeWriter::create(&path, info.clone())?;
     let mut rng = ChaCha8Rng::seed_from_u64(info.seed);
     let range: Vec<f64> = env
@@ -1031,6 +1032,25 @@ fn push(
         action: want_action.then_some(action),
     })?;
     Ok(())
+}
+
+/// A killed run leaves the writer's temp file (`.NAME.PID.tmp`) beside the episode; remove it
+/// before writing that episode again.
+fn remove_stale_temps(path: &Path) {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
+        return;
+    };
+    let prefix = format!(".{}.", name.to_string_lossy());
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let n = e.file_name().to_string_lossy().to_string();
+        if n.starts_with(&prefix) && n.ends_with(".tmp") {
+            tracing::info!("removing {} left by an interrupted run", e.path().display());
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 fn write_marker(path: &Path, key: &str) -> Result<()> {
