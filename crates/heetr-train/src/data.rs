@@ -1,0 +1,490 @@
+//! Datasets as the trainer sees them: opened, filtered, checked against the model and against the
+//! paper's assumptions (section 2), with a sampler each, and batches converted to model inputs.
+
+use std::collections::BTreeSet;
+use std::sync::Arc;
+
+use heetr_core::{LossWeights, ModelConfig, ModelInput};
+use heetr_data::sampler::{dataset_shapes, Batch, DatasetShapes, SamplerConfig, WindowSampler};
+use heetr_data::{Dataset, EpisodeCache};
+
+use crate::config::{Config, DatasetConfig};
+use crate::error::{Result, TrainError};
+
+/// A modality, for the assumption checks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Modality {
+    /// Frames of the model's cameras.
+    Video,
+    /// Proprioceptive state.
+    Proprio,
+    /// Actions.
+    Action,
+}
+
+impl std::fmt::Display for Modality {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Modality::Video => "video",
+            Modality::Proprio => "proprio",
+            Modality::Action => "action",
+        })
+    }
+}
+
+/// One opened dataset.
+pub struct Source {
+    /// Position in `[[datasets]]`.
+    pub index: usize,
+    /// Metrics name.
+    pub name: String,
+    /// Its config.
+    pub cfg: DatasetConfig,
+    /// The filtered episodes.
+    pub dataset: Dataset,
+    /// M_D: modalities present in at least one episode.
+    pub modalities: BTreeSet<Modality>,
+    /// Shapes shared by its episodes.
+    pub shapes: DatasetShapes,
+    /// λ per loss, as heetr-core takes them.
+    pub weights: LossWeights,
+    /// For each model camera, its index in the dataset's batches (`None`: no video).
+    pub camera_map: Vec<Option<usize>>,
+    /// Validation episodes (the `validation` directory, else the training ones).
+    pub validation: Dataset,
+}
+
+/// `datasets[i] "name"` for messages.
+pub fn label(i: usize, d: &DatasetConfig) -> String {
+    format!("datasets[{i}] \"{}\"", d.display_name())
+}
+
+fn cfg_err(field: String, msg: String) -> TrainError {
+    TrainError::Config { field, msg }
+}
+
+/// Checks that need no data: probabilities, losses, train cadence.
+pub fn check_static(cfg: &Config, model: &ModelConfig) -> Result<()> {
+    if cfg.datasets.is_empty() {
+        return Err(cfg_err(
+            "datasets".into(),
+            "no [[datasets]] entry; add at least one".into(),
+        ));
+    }
+    let mut names = BTreeSet::new();
+    for (i, d) in cfg.datasets.iter().enumerate() {
+        let l = label(i, d);
+        if !names.insert(d.display_name()) {
+            return Err(cfg_err(
+                format!("{l}.name"),
+                "two datasets have this name; set `name` to tell them apart in metrics".into(),
+            ));
+        }
+        if !(d.probability.is_finite() && (0.0..=1.0).contains(&d.probability)) {
+            return Err(cfg_err(
+                format!("{l}.probability"),
+                format!("{} is not in [0, 1]", d.probability),
+            ));
+        }
+        let ls = &d.losses;
+        if ls.action.is_none() && ls.video.is_none() {
+            return Err(cfg_err(
+                format!("{l}.losses"),
+                "no loss; set `action = 1.0` and/or `video = { weight = 1.0, k = 1 }`".into(),
+            ));
+        }
+        if let Some(a) = ls.action {
+            if !(a.is_finite() && a >= 0.0) {
+                return Err(cfg_err(
+                    format!("{l}.losses.action"),
+                    format!("weight {a} must be >= 0"),
+                ));
+            }
+        }
+        if let Some(v) = &ls.video {
+            if !(v.weight.is_finite() && v.weight >= 0.0) {
+                return Err(cfg_err(
+                    format!("{l}.losses.video.weight"),
+                    format!("weight {} must be >= 0", v.weight),
+                ));
+            }
+            if v.k == 0 || v.k >= model.window {
+                return Err(cfg_err(
+                    format!("{l}.losses.video.k"),
+                    format!(
+                        "k = {} must be in 1..{} (model.window = {})",
+                        v.k, model.window, model.window
+                    ),
+                ));
+            }
+        }
+    }
+    let sum: f64 = cfg.datasets.iter().map(|d| d.probability).sum();
+    if (sum - 1.0).abs() > 1e-6 {
+        let parts: Vec<String> = cfg
+            .datasets
+            .iter()
+            .enumerate()
+            .map(|(i, d)| format!("{} = {}", label(i, d), d.probability))
+            .collect();
+        return Err(cfg_err(
+            "datasets.probability".into(),
+            format!("p_D must sum to 1, but {} sum to {sum}", parts.join(", ")),
+        ));
+    }
+    let t = &cfg.train;
+    for (name, v) in [
+        ("train.steps", t.steps),
+        ("train.batch_size", t.batch_size),
+        ("train.checkpoint_every", t.checkpoint_every),
+        ("train.keep_last", t.keep_last),
+        ("train.loader_threads", t.loader_threads),
+        ("train.log_every", t.log_every),
+    ] {
+        if v == 0 {
+            return Err(cfg_err(name.into(), "must be at least 1".into()));
+        }
+    }
+    if t.validate_every > 0 && t.validation_batches == 0 {
+        return Err(cfg_err(
+            "train.validation_batches".into(),
+            "must be at least 1 when train.validate_every > 0".into(),
+        ));
+    }
+    if t.health_every > 0 && t.health_windows == 0 {
+        return Err(cfg_err(
+            "train.health_windows".into(),
+            "must be at least 1 when train.health_every > 0".into(),
+        ));
+    }
+    if !(t.health_drop > 0.0 && t.health_drop < 1.0) {
+        return Err(cfg_err(
+            "train.health_drop".into(),
+            format!("{} must be in (0, 1)", t.health_drop),
+        ));
+    }
+    for (name, v) in [
+        ("train.lr", t.lr),
+        ("train.weight_decay", t.weight_decay),
+        ("train.grad_clip", t.grad_clip),
+        ("train.eps", t.eps),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(cfg_err(name.into(), format!("{v} must be >= 0")));
+        }
+    }
+    if t.lr == 0.0 {
+        return Err(cfg_err("train.lr".into(), "must be > 0".into()));
+    }
+    for (name, v) in [("train.beta1", t.beta1), ("train.beta2", t.beta2)] {
+        if !(0.0..1.0).contains(&v) {
+            return Err(cfg_err(name.into(), format!("{v} must be in [0, 1)")));
+        }
+    }
+    Ok(())
+}
+
+fn open(l: &str, field: &str, path: &std::path::Path, f: &heetr_data::Filter) -> Result<Dataset> {
+    if !path.exists() {
+        return Err(cfg_err(
+            format!("{l}.{field}"),
+            format!(
+                "{} does not exist (paths are relative to the current directory; collect data with `heetr collect`)",
+                path.display()
+            ),
+        ));
+    }
+    let ds = Dataset::open(path).map_err(|e| cfg_err(format!("{l}.{field}"), e.to_string()))?;
+    ds.filter(f)
+        .map_err(|e| cfg_err(format!("{l}.filter"), e.to_string()))
+}
+
+/// Opens every dataset and checks it against the model and the paper's assumptions 2 and 3.
+pub fn open_sources(cfg: &Config, model: &ModelConfig) -> Result<Vec<Source>> {
+    check_static(cfg, model)?;
+    let mut out = Vec::new();
+    for (i, d) in cfg.datasets.iter().enumerate() {
+        let l = label(i, d);
+        let dataset = open(&l, "path", &d.path, &d.filter)?;
+        let shapes =
+            dataset_shapes(&dataset).map_err(|e| cfg_err(format!("{l}.path"), e.to_string()))?;
+        let mut modalities = BTreeSet::new();
+        for e in dataset.episodes() {
+            let h = e.meta.has;
+            if h.video {
+                modalities.insert(Modality::Video);
+            }
+            if h.proprio {
+                modalities.insert(Modality::Proprio);
+            }
+            if h.action {
+                modalities.insert(Modality::Action);
+            }
+        }
+        let camera_map = check_shapes(&l, &shapes, &modalities, model)?;
+        if d.losses.action.is_some() && !modalities.contains(&Modality::Action) {
+            return Err(cfg_err(
+                format!("{l}.losses.action"),
+                format!(
+                    "the action loss needs actions, but {} is video-only (modalities: {}); remove `action` from its losses",
+                    d.path.display(),
+                    list(&modalities)
+                ),
+            ));
+        }
+        if d.losses.video.is_some() && !modalities.contains(&Modality::Video) {
+            return Err(cfg_err(
+                format!("{l}.losses.video"),
+                format!(
+                    "the video loss needs video, but {} has none (modalities: {}); remove `video` from its losses",
+                    d.path.display(),
+                    list(&modalities)
+                ),
+            ));
+        }
+        let longest = dataset
+            .episodes()
+            .iter()
+            .map(|e| e.meta.num_steps)
+            .max()
+            .unwrap_or(0) as usize;
+        if model.window > longest {
+            return Err(cfg_err(
+                format!("{l} / model.window"),
+                format!(
+                    "window {} is longer than every episode (the longest of {} has {longest} steps); lower model.window",
+                    model.window,
+                    d.path.display()
+                ),
+            ));
+        }
+        let validation = match &d.validation {
+            Some(v) => {
+                let vd = open(&l, "validation.path", &v.path, &v.filter)?;
+                let vs = dataset_shapes(&vd)
+                    .map_err(|e| cfg_err(format!("{l}.validation.path"), e.to_string()))?;
+                if vs != shapes {
+                    return Err(cfg_err(
+                        format!("{l}.validation.path"),
+                        format!("shapes {vs:?} differ from the training data's {shapes:?}"),
+                    ));
+                }
+                vd
+            }
+            None => dataset.clone(),
+        };
+        let weights = LossWeights {
+            action: d.losses.action.unwrap_or(0.0),
+            video: d.losses.video.as_ref().map(|v| (v.weight, v.k)),
+        };
+        out.push(Source {
+            index: i,
+            name: d.display_name(),
+            cfg: d.clone(),
+            dataset,
+            modalities,
+            shapes,
+            weights,
+            camera_map,
+            validation,
+        });
+    }
+    check_assumptions(&out)?;
+    Ok(out)
+}
+
+fn list(m: &BTreeSet<Modality>) -> String {
+    if m.is_empty() {
+        return "none".into();
+    }
+    m.iter()
+        .map(|m| m.to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn check_shapes(
+    l: &str,
+    s: &DatasetShapes,
+    m: &BTreeSet<Modality>,
+    model: &ModelConfig,
+) -> Result<Vec<Option<usize>>> {
+    let mut map = Vec::new();
+    for cam in &model.cameras {
+        if !m.contains(&Modality::Video) {
+            map.push(None);
+            continue;
+        }
+        let j = s.cameras.iter().position(|c| &c.name == cam).ok_or_else(|| {
+            cfg_err(
+                format!("{l}.path"),
+                format!(
+                    "model camera `{cam}` is not in this dataset (it has {}); set model.cameras to cameras every video dataset has",
+                    s.cameras.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ")
+                ),
+            )
+        })?;
+        let c = &s.cameras[j];
+        if c.height as usize != model.image_size || c.width as usize != model.image_size {
+            return Err(cfg_err(
+                format!("{l}.path"),
+                format!(
+                    "camera `{cam}` frames are {}x{}, but model.image_size is {}",
+                    c.height, c.width, model.image_size
+                ),
+            ));
+        }
+        map.push(Some(j));
+    }
+    for (what, has, dim, want, field) in [
+        (
+            "proprio",
+            m.contains(&Modality::Proprio),
+            s.proprio_dim,
+            model.proprio_dim,
+            "model.proprio_dim",
+        ),
+        (
+            "action",
+            m.contains(&Modality::Action),
+            s.action_dim,
+            model.action_dim,
+            "model.action_dim",
+        ),
+    ] {
+        if has && dim != want && !(what == "proprio" && want == 0) {
+            return Err(cfg_err(
+                format!("{l}.path"),
+                format!("{what} has {dim} dimensions, but {field} is {want}"),
+            ));
+        }
+    }
+    Ok(map)
+}
+
+/// The paper's assumptions: (2) with several datasets, each shares a modality with another
+/// (every loss takes all present modalities as input, so sharing a modality suffices);
+/// (3) at least one MS dataset (actions plus a percept) carries an action loss.
+fn check_assumptions(sources: &[Source]) -> Result<()> {
+    if sources.len() > 1 {
+        for s in sources {
+            let shares = sources
+                .iter()
+                .filter(|o| o.index != s.index)
+                .any(|o| s.modalities.intersection(&o.modalities).next().is_some());
+            if !shares {
+                return Err(cfg_err(
+                    label(s.index, &s.cfg),
+                    format!(
+                        "shares no modality with any other dataset (it has {}); the paper's assumption 2 needs a shared modality (e.g. the same cameras) so its losses shape the same representation",
+                        list(&s.modalities)
+                    ),
+                ));
+            }
+        }
+    }
+    let ms_with_action = sources.iter().any(|s| {
+        s.cfg.losses.action.is_some_and(|w| w > 0.0)
+            && s.modalities.contains(&Modality::Action)
+            && (s.modalities.contains(&Modality::Video)
+                || s.modalities.contains(&Modality::Proprio))
+    });
+    if !ms_with_action {
+        return Err(cfg_err(
+            "datasets".into(),
+            "no modally sufficient dataset (actions plus video or proprio) has an action loss with a weight > 0; the paper's assumption 3 needs one, or the model never learns to act (and video-only training can collapse)".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Seed of dataset `i`'s training sampler.
+pub fn sampler_seed(seed: u64, i: usize) -> u64 {
+    crate::rng::mix(seed, 0x5a3c_0000 + i as u64)
+}
+
+/// Builds the training and validation samplers of a source.
+pub fn samplers(
+    s: &Source,
+    cfg: &Config,
+    model: &ModelConfig,
+    cache_bytes: u64,
+) -> Result<(Arc<WindowSampler>, Arc<WindowSampler>)> {
+    let t = &cfg.train;
+    let train = WindowSampler::new(
+        &s.dataset,
+        SamplerConfig {
+            window: model.window,
+            batch_size: t.batch_size,
+            goal: s.cfg.goal,
+            seed: sampler_seed(t.seed, s.index),
+        },
+        Arc::new(EpisodeCache::new(cache_bytes as usize)),
+    )?;
+    let val = WindowSampler::new(
+        &s.validation,
+        SamplerConfig {
+            window: model.window,
+            batch_size: t.batch_size,
+            goal: s.cfg.goal,
+            seed: crate::rng::mix(t.seed, 0x7a11_0000 + s.index as u64),
+        },
+        Arc::new(EpisodeCache::new((cache_bytes / 4) as usize)),
+    )?;
+    Ok((Arc::new(train), Arc::new(val)))
+}
+
+/// Converts a sampler batch (moved, no copies of frames) into the model's input.
+pub fn to_input(s: &Source, mut b: Batch, model: &ModelConfig) -> Result<ModelInput> {
+    let (n, w, px) = (
+        b.batch_size,
+        b.window,
+        model.image_size * model.image_size * 3,
+    );
+    let mut goal = Vec::with_capacity(model.cameras.len());
+    let mut frames = Vec::with_capacity(model.cameras.len());
+    for j in &s.camera_map {
+        match j {
+            Some(j) => {
+                goal.push(std::mem::take(&mut b.goals[*j]));
+                frames.push(std::mem::take(&mut b.frames[*j]));
+            }
+            None => {
+                goal.push(vec![0u8; n * px]);
+                frames.push(vec![0u8; n * w * px]);
+            }
+        }
+    }
+    let proprio = if model.proprio_dim == 0 {
+        Vec::new()
+    } else if b.proprio_dim == model.proprio_dim {
+        b.proprio
+    } else {
+        vec![0.0; n * w * model.proprio_dim]
+    };
+    let action = if b.action_dim == model.action_dim {
+        b.action
+    } else {
+        vec![0.0; n * w * model.action_dim]
+    };
+    let presence = heetr_core::Presence {
+        video: b
+            .present
+            .iter()
+            .map(|p| p.video && s.camera_map.iter().all(Option::is_some))
+            .collect(),
+        proprio: b
+            .present
+            .iter()
+            .map(|p| p.proprio && model.proprio_dim > 0 && b.proprio_dim == model.proprio_dim)
+            .collect(),
+        action: b
+            .present
+            .iter()
+            .map(|p| p.action && b.action_dim == model.action_dim)
+            .collect(),
+    };
+    Ok(ModelInput::new(
+        model, n, goal, frames, proprio, action, presence, b.valid, b.timestep,
+    )?)
+}

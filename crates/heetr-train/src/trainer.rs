@@ -1,0 +1,680 @@
+//! The heteromodal training loop (paper section 2): each step draws dataset D with probability
+//! p_D, takes D's next batch, computes only D's losses weighted by λ, and takes one AdamW step.
+//!
+//! Every random choice is a pure function of (seed, step) (see [`crate::rng`]), so resuming from
+//! a checkpoint at step s replays steps s+1.. exactly: same batches, crops, dropout masks, and
+//! with the restored AdamW moments, the same metrics as a run that never stopped.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use heetr_core::{losses, Device, Heetr, ModelConfig};
+use heetr_data::sampler::{Loader, WindowSampler};
+use serde_json::{json, Map, Value};
+
+use crate::config::Config;
+use crate::data::{self, Source};
+use crate::error::{Result, TrainError};
+use crate::health::{effective_rank, singular_values, CollapseMonitor};
+use crate::optim::{param_ids, restore_param_ids, TrainOptimizer};
+use crate::rng::{crop_seed, dropout_seed, Mixture};
+use crate::run_dir::{self, RunDir, TrainState};
+
+/// Pretraining or fine-tuning (the same loop; fine-tuning requires `init`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// `heetr pretrain`.
+    Pretrain,
+    /// `heetr finetune`.
+    Finetune,
+}
+
+impl Mode {
+    fn name(self) -> &'static str {
+        match self {
+            Mode::Pretrain => "pretrain",
+            Mode::Finetune => "finetune",
+        }
+    }
+}
+
+/// What the command line asked for.
+#[derive(Debug, Clone)]
+pub struct RunRequest {
+    /// Pretrain or finetune.
+    pub mode: Mode,
+    /// `--config` (optional with `--resume` on an existing run).
+    pub config: Option<PathBuf>,
+    /// `--set key=value`.
+    pub overrides: Vec<String>,
+    /// `--init` (overrides the config's `init`).
+    pub init: Option<PathBuf>,
+    /// `--out`.
+    pub out: PathBuf,
+    /// `--resume`: continue the run in `out` if there is one (else start it, given `config`).
+    pub resume: bool,
+}
+
+/// Progress callbacks (the CLI draws a bar; tests pass [`Quiet`]).
+pub trait Observer {
+    /// Before the first step: steps in all, and the step the run starts after.
+    fn start(&mut self, _total: u64, _from: u64) {}
+    /// After every step.
+    fn step(&mut self, _p: &Progress) {}
+    /// A line for the user (resumed from..., collapse warnings, checkpoints).
+    fn message(&mut self, _msg: &str) {}
+}
+
+/// An observer that ignores everything.
+pub struct Quiet;
+impl Observer for Quiet {}
+
+/// One step's progress.
+#[derive(Debug, Clone)]
+pub struct Progress {
+    /// Steps done.
+    pub step: u64,
+    /// Steps in all.
+    pub total: u64,
+    /// Dataset of this step.
+    pub dataset: String,
+    /// Weighted loss of this step.
+    pub loss: f64,
+    /// This step's windows per second.
+    pub windows_per_s: f64,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Steps done (the config's `train.steps`).
+    pub steps: u64,
+    /// Steps this process ran (less than `steps` after a resume).
+    pub steps_run: u64,
+    /// The last checkpoint.
+    pub last_checkpoint: PathBuf,
+    /// The best checkpoint and its validation loss.
+    pub best: Option<(PathBuf, f64)>,
+    /// Windows per second over this process's steps, loading included.
+    pub windows_per_s: f64,
+    /// Share of step time spent waiting for batches (the rest is the model).
+    pub data_share: f64,
+    /// Batches each dataset served over the whole run.
+    pub draws: Vec<(String, u64)>,
+}
+
+/// A prepared run: config resolved and checked, datasets open, run directory ready.
+pub struct Run {
+    cfg: Config,
+    model_cfg: ModelConfig,
+    dir: RunDir,
+    sources: Vec<Source>,
+    resume_from: Option<(u64, PathBuf)>,
+}
+
+fn cfg_err(field: &str, msg: String) -> TrainError {
+    TrainError::Config {
+        field: field.into(),
+        msg,
+    }
+}
+
+/// Fields of `a` and `b` (JSON objects) whose values differ.
+fn differing_fields(a: &impl serde::Serialize, b: &impl serde::Serialize) -> Vec<String> {
+    let (a, b) = (
+        serde_json::to_value(a).unwrap_or_default(),
+        serde_json::to_value(b).unwrap_or_default(),
+    );
+    match (a, b) {
+        (Value::Object(a), Value::Object(b)) => {
+            let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            keys.into_iter()
+                .filter(|k| a.get(*k) != b.get(*k))
+                .map(|k| {
+                    format!(
+                        "{k}: {} vs {}",
+                        a.get(k).unwrap_or(&Value::Null),
+                        b.get(k).unwrap_or(&Value::Null)
+                    )
+                })
+                .collect()
+        }
+        _ => vec!["(not comparable)".into()],
+    }
+}
+
+/// Resolves `init` and the model config: the finetune model comes from the checkpoint.
+fn resolve(mode: Mode, mut cfg: Config) -> Result<(Config, ModelConfig)> {
+    if mode == Mode::Finetune && cfg.init.is_none() {
+        return Err(cfg_err(
+            "init",
+            "fine-tuning needs a pretrained checkpoint: pass --init CHECKPOINT (a checkpoint or run directory)".into(),
+        ));
+    }
+    let model = match &cfg.init {
+        Some(init) => {
+            let ckpt = run_dir::resolve_init(init)?;
+            let p = ckpt.join(heetr_core::checkpoint::CONFIG_FILE);
+            let bytes = std::fs::read(&p).map_err(TrainError::io(&p))?;
+            let ck: ModelConfig = serde_json::from_slice(&bytes).map_err(|e| {
+                cfg_err(
+                    "init",
+                    format!("{}: unreadable model config: {e}", p.display()),
+                )
+            })?;
+            if let Some(m) = &cfg.model {
+                if m != &ck {
+                    return Err(cfg_err(
+                        "model",
+                        format!(
+                            "differs from the checkpoint's model ({}); remove [model] to use the checkpoint's",
+                            differing_fields(m, &ck).join("; ")
+                        ),
+                    ));
+                }
+            }
+            // Strict load up front: missing or unexpected tensors fail before any training.
+            Heetr::load(&ckpt, &Device::flex())?;
+            cfg.init = Some(ckpt);
+            ck
+        }
+        None => cfg.model.clone().unwrap_or_default(),
+    };
+    model
+        .validate()
+        .map_err(|e| cfg_err("model", e.to_string()))?;
+    cfg.model = Some(model.clone());
+    Ok((cfg, model))
+}
+
+impl Run {
+    /// Reads and checks everything before any training: config, datasets, run directory.
+    pub fn prepare(req: &RunRequest) -> Result<Self> {
+        let dir = RunDir::new(&req.out);
+        let from_request = |req: &RunRequest| -> Result<Config> {
+            let path = req.config.as_ref().ok_or_else(|| {
+                cfg_err(
+                    "--config",
+                    format!(
+                        "{} holds no run to resume; pass --config to start one",
+                        req.out.display()
+                    ),
+                )
+            })?;
+            let mut c = crate::config::load(path, &req.overrides)?;
+            if let Some(i) = &req.init {
+                c.init = Some(i.clone());
+            }
+            Ok(c)
+        };
+        let (cfg, resume_from) = if req.resume && dir.has_run() {
+            let stored_text = std::fs::read_to_string(dir.path(run_dir::CONFIG))
+                .map_err(TrainError::io(dir.path(run_dir::CONFIG)))?;
+            let stored = crate::config::parse(
+                &stored_text,
+                &dir.path(run_dir::CONFIG).display().to_string(),
+                &[],
+            )?;
+            if req.config.is_some() || !req.overrides.is_empty() || req.init.is_some() {
+                let (asked, _) = resolve(req.mode, from_request(req)?)?;
+                if asked != stored {
+                    return Err(cfg_err(
+                        "--resume",
+                        format!(
+                            "the given config differs from the run's {} ({}); resume with no --config/--set, or use a new --out",
+                            run_dir::CONFIG,
+                            differing_fields(&asked, &stored).join("; ")
+                        ),
+                    ));
+                }
+            }
+            let kind = std::fs::read_to_string(dir.path(run_dir::RUN))
+                .ok()
+                .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+                .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(String::from));
+            if let Some(k) = kind {
+                if k != req.mode.name() {
+                    return Err(TrainError::RunDir {
+                        path: req.out.clone(),
+                        msg: format!("is a {k} run; resume it with `heetr {k} --resume`"),
+                    });
+                }
+            }
+            dir.prepare()?;
+            (stored, dir.last_checkpoint())
+        } else {
+            if dir.has_run() {
+                return Err(TrainError::RunDir {
+                    path: req.out.clone(),
+                    msg:
+                        "already holds a run; pass --resume to continue it, or choose another --out"
+                            .into(),
+                });
+            }
+            (resolve(req.mode, from_request(req)?)?.0, None)
+        };
+        let model_cfg = cfg.model.clone().expect("resolved");
+        let sources = data::open_sources(&cfg, &model_cfg)?;
+        if resume_from.is_none() {
+            dir.prepare()?;
+            heetr_data::write_atomic(&dir.path(run_dir::CONFIG), cfg.to_toml().as_bytes())?;
+            heetr_data::write_atomic(
+                &dir.path(run_dir::RUN),
+                json!({"kind": req.mode.name()}).to_string().as_bytes(),
+            )?;
+            // A fresh start (also after a resume that found no checkpoint) restarts the metrics.
+            let _ = std::fs::remove_file(dir.path(run_dir::METRICS));
+        }
+        Ok(Self {
+            cfg,
+            model_cfg,
+            dir,
+            sources,
+            resume_from,
+        })
+    }
+
+    /// The resolved config.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The step this run resumes after (0 for a fresh run).
+    pub fn start_step(&self) -> u64 {
+        self.resume_from.as_ref().map_or(0, |r| r.0)
+    }
+
+    /// The run directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir.root
+    }
+
+    /// Trains to `train.steps`, checkpointing, validating and logging on the way.
+    pub fn train(self, obs: &mut dyn Observer) -> Result<Summary> {
+        let Run {
+            cfg,
+            model_cfg,
+            dir,
+            sources,
+            resume_from,
+        } = self;
+        let t = cfg.train.clone();
+        let dev = Device::flex().autodiff();
+        let (frozen, thawed) = cfg.freeze.plan(&model_cfg.cameras);
+        let freeze = |mut m: Heetr| -> Result<Heetr> {
+            for g in &frozen {
+                m = m.set_trainable(g, false)?;
+            }
+            for g in &thawed {
+                m = m.set_trainable(g, true)?;
+            }
+            Ok(m)
+        };
+
+        // Model, optimizer, trainer state.
+        let mut opt = TrainOptimizer::new(t.optim());
+        let mut state = TrainState {
+            step: 0,
+            param_ids: Vec::new(),
+            best: None,
+            collapse: CollapseMonitor::default(),
+        };
+        let mut model = match &resume_from {
+            Some((step, ck)) => {
+                state = RunDir::read_state(ck)?;
+                if state.step != *step {
+                    return Err(TrainError::RunDir {
+                        path: ck.clone(),
+                        msg: format!(
+                            "state says step {} but the directory says {step}",
+                            state.step
+                        ),
+                    });
+                }
+                let m = restore_param_ids(Heetr::load(ck, &dev)?, &state.param_ids)?;
+                opt = opt.load(&ck.join(run_dir::OPTIMIZER), *step as usize)?;
+                dir.truncate_metrics(*step)?;
+                obs.message(&format!("resuming after step {step} from {}", ck.display()));
+                m
+            }
+            None => {
+                dev.seed(t.seed);
+                match &cfg.init {
+                    Some(init) => {
+                        let m = Heetr::load(init, &dev)?;
+                        obs.message(&format!("initialised from {}", init.display()));
+                        m
+                    }
+                    None => Heetr::new(&model_cfg, &dev)?,
+                }
+            }
+        };
+        model = freeze(model)?;
+        let start = state.step;
+
+        // Data: one sampler and loader per dataset, each starting at its next batch index.
+        let probs: Vec<f64> = sources.iter().map(|s| s.cfg.probability).collect();
+        let mixture = Mixture::new(t.seed, &probs);
+        let mut served = mixture.counts_before(start);
+        let total_eps: usize = sources.iter().map(|s| s.dataset.len()).sum();
+        let mut train_samplers = Vec::new();
+        let mut val_samplers = Vec::new();
+        for s in &sources {
+            let share = t.cache_bytes as f64 * s.dataset.len() as f64 / total_eps.max(1) as f64;
+            let (tr, va) = data::samplers(s, &cfg, &model_cfg, share as u64)?;
+            train_samplers.push(tr);
+            val_samplers.push(va);
+        }
+        let mut loaders: Vec<Option<Loader>> = sources
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                (s.cfg.probability > 0.0).then(|| {
+                    Loader::new(
+                        train_samplers[i].clone(),
+                        served[i],
+                        t.loader_threads,
+                        t.prefetch,
+                    )
+                })
+            })
+            .collect();
+        let health_frames = if t.health_every > 0 {
+            health_frames(&sources, &val_samplers, &model_cfg, t.health_windows)?
+        } else {
+            None
+        };
+
+        let metrics_path = dir.path(run_dir::METRICS);
+        let mut metrics = std::io::BufWriter::new(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&metrics_path)
+                .map_err(TrainError::io(&metrics_path))?,
+        );
+        let mut write = |v: Value| -> Result<()> {
+            writeln!(metrics, "{v}")
+                .and_then(|_| metrics.flush())
+                .map_err(TrainError::io(&metrics_path))
+        };
+
+        let total = t.steps as u64;
+        obs.start(total, start);
+        let mut last_ckpt = resume_from.as_ref().map(|r| r.1.clone());
+        let (mut data_s, mut model_s) = (0.0f64, 0.0f64);
+        for step in start..total {
+            let d = mixture.draw(step);
+            let src = &sources[d];
+            let t0 = Instant::now();
+            let loader = loaders[d].as_mut().expect("drawn datasets have p_D > 0");
+            let batch = loader.next_batch()?;
+            served[d] += 1;
+            let input = data::to_input(src, batch, &model_cfg)?;
+            let t1 = Instant::now();
+            model.seed_crops(crop_seed(t.seed, step));
+            dev.seed(dropout_seed(t.seed, step));
+            let out = model.forward(&input, true)?;
+            let l = losses(&out, &input, src.weights, t.stop_grad);
+            let mut named = Map::new();
+            let mut bad = Vec::new();
+            let mut note = |k: &str, v: f64| {
+                if !v.is_finite() {
+                    bad.push(format!("{k} = {v}"));
+                }
+                named.insert(format!("{}/{k}", src.name), json!(v));
+            };
+            if src.cfg.losses.action.is_some() {
+                note("action", l.action.clone().into_scalar::<f32>() as f64);
+            }
+            if let Some(v) = &l.video {
+                note("video", v.clone().into_scalar::<f32>() as f64);
+            }
+            let total_loss = l.total.clone().into_scalar::<f32>() as f64;
+            if !total_loss.is_finite() && bad.is_empty() {
+                bad.push(format!("total = {total_loss}"));
+            }
+            if !bad.is_empty() {
+                return Err(non_finite(step + 1, &src.name, &bad, last_ckpt.as_deref()));
+            }
+            let (m, stats, applied) = opt.step(model, l.total);
+            model = m;
+            if !applied {
+                return Err(non_finite(
+                    step + 1,
+                    &src.name,
+                    &[format!("gradient norm = {}", stats.grad_norm)],
+                    last_ckpt.as_deref(),
+                ));
+            }
+            let t2 = Instant::now();
+            let (ds, ms) = ((t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64());
+            data_s += ds;
+            model_s += ms;
+            let done = step + 1;
+            let wps = t.batch_size as f64 / (ds + ms).max(1e-9);
+            write(json!({
+                "kind": "train",
+                "step": done,
+                "dataset": src.name,
+                "losses": named,
+                "total": total_loss,
+                "lr": stats.lr,
+                "grad_norm": stats.grad_norm,
+                "windows_per_s": wps,
+                "data_s": ds,
+                "model_s": ms,
+            }))?;
+            obs.step(&Progress {
+                step: done,
+                total,
+                dataset: src.name.clone(),
+                loss: total_loss,
+                windows_per_s: wps,
+            });
+            if done % t.log_every as u64 == 0 {
+                tracing::info!(step = done, dataset = %src.name, loss = total_loss, lr = stats.lr, grad_norm = stats.grad_norm, "train");
+            }
+            let last = done == total;
+
+            let mut improved = false;
+            if t.validate_every > 0 && (done % t.validate_every as u64 == 0 || last) {
+                let (per, val_total) = validate(
+                    &model,
+                    &sources,
+                    &val_samplers,
+                    &model_cfg,
+                    t.validation_batches,
+                )?;
+                write(json!({"kind": "val", "step": done, "losses": per, "total": val_total}))?;
+                if val_total.is_finite() && state.best.is_none_or(|(b, _)| val_total < b) {
+                    state.best = Some((val_total, done));
+                    improved = true;
+                }
+            }
+            if let Some(frames) = &health_frames {
+                if done % t.health_every as u64 == 0 || last {
+                    let (rank, n) = rank_of(&model, frames, &model_cfg);
+                    write(
+                        json!({"kind": "health", "step": done, "effective_rank": rank, "frames": n}),
+                    )?;
+                    if let Some(best) = state.collapse.observe(rank, t.health_drop) {
+                        let msg = format!(
+                            "warning: possible representation collapse at step {done}: image-embedding effective rank {rank:.2} fell below {:.0}% of its best {best:.2}",
+                            t.health_drop * 100.0
+                        );
+                        tracing::warn!("{msg}");
+                        obs.message(&msg);
+                    }
+                }
+            }
+            if done % t.checkpoint_every as u64 == 0 || last {
+                state.step = done;
+                state.param_ids = param_ids(&model);
+                let dest = dir.step_dir(done);
+                dir.write_checkpoint(&dest, |tmp| save_checkpoint(tmp, &model, &opt, &state))?;
+                dir.prune(t.keep_last)?;
+                last_ckpt = Some(dest);
+            }
+            if improved {
+                state.step = done;
+                state.param_ids = param_ids(&model);
+                let best_dir = dir.best_dir();
+                dir.write_checkpoint(&best_dir, |tmp| save_checkpoint(tmp, &model, &opt, &state))?;
+            }
+        }
+        drop(loaders.drain(..));
+        let steps_run = total - start;
+        let plot = crate::plot::plot_metrics(&metrics_path, &dir.path(run_dir::PLOT));
+        if let Err(e) = plot {
+            obs.message(&format!("could not draw the loss curve: {e}"));
+        }
+        let spent = data_s + model_s;
+        let last_checkpoint = last_ckpt.unwrap_or_else(|| dir.step_dir(total));
+        Ok(Summary {
+            run_dir: dir.root.clone(),
+            steps: total,
+            steps_run,
+            last_checkpoint,
+            best: state.best.map(|(v, _)| (dir.best_dir(), v)),
+            windows_per_s: if spent > 0.0 {
+                (steps_run as f64 * t.batch_size as f64) / spent
+            } else {
+                0.0
+            },
+            data_share: if spent > 0.0 { data_s / spent } else { 0.0 },
+            draws: sources
+                .iter()
+                .zip(&served)
+                .map(|(s, &n)| (s.name.clone(), n))
+                .collect(),
+        })
+    }
+}
+
+fn non_finite(step: u64, ds: &str, what: &[String], last: Option<&Path>) -> TrainError {
+    let keep = match last {
+        Some(p) => format!("the last good checkpoint is {}", p.display()),
+        None => "no checkpoint was written yet".into(),
+    };
+    TrainError::NonFinite(format!(
+        "training diverged at step {step} on dataset `{ds}` ({}); the step was not applied and {keep}. Lower train.lr or train.grad_clip, then start again or --resume",
+        what.join(", ")
+    ))
+}
+
+fn save_checkpoint(
+    dir: &Path,
+    model: &Heetr,
+    opt: &TrainOptimizer,
+    state: &TrainState,
+) -> Result<()> {
+    model.save(dir)?;
+    opt.save(&dir.join(run_dir::OPTIMIZER))?;
+    let p = dir.join(run_dir::STATE);
+    std::fs::write(
+        &p,
+        serde_json::to_vec_pretty(state).expect("state serializes"),
+    )
+    .map_err(TrainError::io(&p))
+}
+
+/// Validation: fixed batches (indices 0..n of each validation sampler), eval mode. The total is
+/// the paper's objective, sum over D of p_D * sum over L_D of λ * L.
+fn validate(
+    model: &Heetr,
+    sources: &[Source],
+    samplers: &[Arc<WindowSampler>],
+    cfg: &ModelConfig,
+    batches: usize,
+) -> Result<(Map<String, Value>, f64)> {
+    let inf = model.inference();
+    let mut per = Map::new();
+    let mut total = 0.0;
+    for (s, sampler) in sources.iter().zip(samplers) {
+        let (mut a, mut v) = (0.0f64, 0.0f64);
+        for b in 0..batches {
+            let input = data::to_input(s, sampler.batch(b as u64)?, cfg)?;
+            let out = inf.forward(&input, false)?;
+            let l = losses(&out, &input, s.weights, true);
+            a += l.action.into_scalar::<f32>() as f64;
+            if let Some(x) = l.video {
+                v += x.into_scalar::<f32>() as f64;
+            }
+        }
+        let (a, v) = (a / batches as f64, v / batches as f64);
+        let mut weighted = 0.0;
+        if s.cfg.losses.action.is_some() {
+            per.insert(format!("{}/action", s.name), json!(a));
+            weighted += s.weights.action * a;
+        }
+        if let Some((w, _)) = s.weights.video {
+            per.insert(format!("{}/video", s.name), json!(v));
+            weighted += w * v;
+        }
+        total += s.cfg.probability * weighted;
+    }
+    Ok((per, total))
+}
+
+/// Fixed frames for the effective rank: the real frames of the first `windows` windows of the
+/// first video dataset's validation batch 0, per model camera.
+struct HealthFrames {
+    n: usize,
+    per_camera: Vec<Vec<u8>>,
+}
+
+fn health_frames(
+    sources: &[Source],
+    samplers: &[Arc<WindowSampler>],
+    cfg: &ModelConfig,
+    windows: usize,
+) -> Result<Option<HealthFrames>> {
+    let Some(i) = sources
+        .iter()
+        .position(|s| s.camera_map.iter().all(Option::is_some))
+    else {
+        return Ok(None);
+    };
+    let b = samplers[i].batch(0)?;
+    let px = cfg.image_size * cfg.image_size * 3;
+    let w = b.window;
+    let rows: Vec<usize> = (0..b.batch_size.min(windows) * w)
+        .filter(|&r| b.valid[r] && b.present[r / w].video)
+        .collect();
+    let per_camera = sources[i]
+        .camera_map
+        .iter()
+        .map(|j| {
+            let f = &b.frames[j.expect("video dataset")];
+            rows.iter()
+                .flat_map(|&r| f[r * px..(r + 1) * px].iter().copied())
+                .collect()
+        })
+        .collect();
+    Ok((!rows.is_empty()).then_some(HealthFrames {
+        n: rows.len(),
+        per_camera,
+    }))
+}
+
+fn rank_of(model: &Heetr, f: &HealthFrames, cfg: &ModelConfig) -> (f64, usize) {
+    let inf = model.inference();
+    let fd = cfg.feature_dim;
+    let e = fd * cfg.cameras.len();
+    let mut x = vec![0f32; f.n * e];
+    for (c, bytes) in f.per_camera.iter().enumerate() {
+        let emb = inf.encode_camera(c, bytes, f.n, false);
+        let v: Vec<f32> = emb.into_data().try_to_vec::<f32>().unwrap_or_default();
+        for r in 0..f.n.min(v.len() / fd.max(1)) {
+            x[r * e + c * fd..r * e + (c + 1) * fd].copy_from_slice(&v[r * fd..(r + 1) * fd]);
+        }
+    }
+    (effective_rank(&singular_values(&x, f.n, e)), f.n)
+}
