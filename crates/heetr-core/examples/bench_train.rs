@@ -50,6 +50,9 @@ fn main() {
     let mode = args.first().map(String::as_str).unwrap_or("train");
     let model = args.get(1).map(String::as_str).unwrap_or("small");
     let cfg = config(model);
+    // HEETR_GEMM_CONV=0: burn's own conv2d everywhere (A/B of the GEMM conv path).
+    let gemm = std::env::var("HEETR_GEMM_CONV").map_or(true, |v| v != "0");
+    heetr_core::encoder::set_gemm_conv(gemm);
     match mode {
         "train" => {
             let b: usize = args.get(2).map_or(8, |s| s.parse().unwrap());
@@ -77,7 +80,7 @@ fn main() {
             }
             let med = median(times);
             println!(
-                "{{\"impl\":\"burn-flex\",\"mode\":\"train\",\"model\":\"{model}\",\"batch\":{b},\"steps\":{steps},\"s_per_step\":{med:.4},\"windows_per_s\":{:.3},\"fwd_s\":{:.4},\"bwd_opt_s\":{:.4}}}",
+                "{{\"impl\":\"burn-flex\",\"mode\":\"train\",\"model\":\"{model}\",\"gemm_conv\":{gemm},\"batch\":{b},\"steps\":{steps},\"s_per_step\":{med:.4},\"windows_per_s\":{:.3},\"fwd_s\":{:.4},\"bwd_opt_s\":{:.4}}}",
                 b as f64 / med,
                 median(tf),
                 median(tb)
@@ -112,7 +115,7 @@ fn main() {
                     times.push(t0.elapsed().as_secs_f64());
                 }
                 println!(
-                    "{{\"impl\":\"burn-flex\",\"mode\":\"infer\",\"model\":\"{model}\",\"cache\":{cache},\"steps\":{steps},\"ms_per_step\":{:.2}}}",
+                    "{{\"impl\":\"burn-flex\",\"mode\":\"infer\",\"model\":\"{model}\",\"gemm_conv\":{gemm},\"cache\":{cache},\"steps\":{steps},\"ms_per_step\":{:.2}}}",
                     1e3 * median(times)
                 );
             }

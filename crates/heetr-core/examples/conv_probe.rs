@@ -15,7 +15,10 @@ fn main() {
     let dev = Device::flex().autodiff();
     // (name, cin, cout, input hw, k, stride, pad)
     let layers = [
-        ("stem 7x7/2", 3, 64, 76, 7, 2, 3),
+        ("stem 7x7/2*", 3, 64, 76, 7, 2, 3),
+        ("small1 3x3/2*", 3, 32, 64, 3, 2, 1),
+        ("small2 3x3/2", 32, 64, 32, 3, 2, 1),
+        ("small3 3x3/2", 64, 64, 16, 3, 2, 1),
         ("l1 3x3 64", 64, 64, 19, 3, 1, 1),
         ("l2a 3x3/2", 64, 128, 19, 3, 2, 1),
         ("l2 3x3 128", 128, 128, 10, 3, 1, 1),
@@ -24,8 +27,12 @@ fn main() {
         ("l4ds 1x1/2", 256, 512, 5, 1, 2, 0),
     ];
     for (name, cin, cout, hw, k, s, p) in layers {
-        let x = Tensor::<4>::random([b, cin, hw, hw], Distribution::Normal(0.0, 1.0), &dev)
-            .require_grad();
+        // `*`: the image layer, whose input needs no gradient.
+        let first = name.ends_with('*');
+        let mut x = Tensor::<4>::random([b, cin, hw, hw], Distribution::Normal(0.0, 1.0), &dev);
+        if !first {
+            x = x.require_grad();
+        }
         let w = Tensor::<4>::random([cout, cin, k, k], Distribution::Normal(0.0, 0.05), &dev)
             .require_grad();
         let mut best = [f64::MAX; 2];
@@ -45,7 +52,9 @@ fn main() {
                 };
                 let g = y.clone().sum().backward();
                 let _ = w.grad(&g).unwrap().into_data();
-                let _ = x.grad(&g).unwrap().into_data();
+                if !first {
+                    let _ = x.grad(&g).unwrap().into_data();
+                }
                 best[i] = best[i].min(t0.elapsed().as_secs_f64());
                 if rep == 0 && gemm {
                     let y0 = conv2d(

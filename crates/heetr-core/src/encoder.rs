@@ -71,9 +71,18 @@ impl Norm {
     }
 }
 
-/// Output maps of at most this many pixels use [`conv2d_gemm`] (measured faster there on
-/// burn-flex; see docs/BENCHMARKS.md). 0 disables it. Same maths, same parameters.
+/// Output maps of at most this many pixels use [`conv2d_gemm`] (measured 1.7-1.9x faster there
+/// on burn-flex, fwd+bwd; slower above ~25 pixels; `examples/conv_probe.rs`). The small
+/// encoder's 3x3 image layer (no input gradient) uses it too (1.3-1.45x). Same maths, same
+/// parameters: only the compute path differs.
 pub const GEMM_CONV_MAX_PIXELS: usize = 9;
+
+static GEMM_CONV: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+
+/// Turns the [`conv2d_gemm`] path on or off process-wide (for A/B benchmarks; on by default).
+pub fn set_gemm_conv(enabled: bool) {
+    GEMM_CONV.store(enabled, std::sync::atomic::Ordering::Relaxed);
+}
 
 /// Conv followed by a norm (conv bias only when there is no norm).
 #[derive(Module, Debug)]
@@ -117,15 +126,16 @@ impl ConvNorm {
     }
 
     /// Chooses the compute path from the input side `hw`; returns the output side.
-    fn plan(mut self, hw: usize) -> (Self, usize) {
+    /// `image_layer`: the input is the image (no gradient wrt it is needed).
+    fn plan(mut self, hw: usize, image_layer: bool) -> (Self, usize) {
         let k = self.conv.weight.dims()[2];
         let out = (hw + 2 * self.pad - k) / self.stride + 1;
-        self.gemm = out * out <= GEMM_CONV_MAX_PIXELS;
+        self.gemm = out * out <= GEMM_CONV_MAX_PIXELS || (image_layer && k <= 3);
         (self, out)
     }
 
     fn forward(&self, x: Tensor<4>, train: bool) -> Tensor<4> {
-        let y = if self.gemm {
+        let y = if self.gemm && GEMM_CONV.load(std::sync::atomic::Ordering::Relaxed) {
             let bias = self.conv.bias.as_ref().map(|b| b.val());
             conv2d_gemm(x, self.conv.weight.val(), bias, self.stride, self.pad)
         } else {
@@ -189,7 +199,8 @@ impl CameraEncoder {
         let (n, g) = (cfg.norm, cfg.norm_groups);
         let (stem, pool, blocks, convs, c_out) = match cfg.encoder {
             EncoderKind::Resnet18 => {
-                let (stem, hw) = ConvNorm::new(3, 64, 7, 2, 3, n, g, device).plan(cfg.crop_size);
+                let (stem, hw) =
+                    ConvNorm::new(3, 64, 7, 2, 3, n, g, device).plan(cfg.crop_size, true);
                 let mut hw = (hw + 2 - 3) / 2 + 1; // max-pool 3x3/2, pad 1
                 let pool = MaxPool2dConfig::new([3, 3])
                     .with_strides([2, 2])
@@ -202,12 +213,13 @@ impl CameraEncoder {
                         let stride = if i > 0 && j == 0 { 2 } else { 1 };
                         let down = (stride != 1 || cin != cout).then(|| {
                             ConvNorm::new(cin, cout, 1, stride, 0, n, g, device)
-                                .plan(hw)
+                                .plan(hw, false)
                                 .0
                         });
                         let (c1, out) =
-                            ConvNorm::new(cin, cout, 3, stride, 1, n, g, device).plan(hw);
-                        let (c2, _) = ConvNorm::new(cout, cout, 3, 1, 1, n, g, device).plan(out);
+                            ConvNorm::new(cin, cout, 3, stride, 1, n, g, device).plan(hw, false);
+                        let (c2, _) =
+                            ConvNorm::new(cout, cout, 3, 1, 1, n, g, device).plan(out, false);
                         blocks.push(BasicBlock { c1, c2, down });
                         hw = out;
                         cin = cout;
@@ -216,11 +228,13 @@ impl CameraEncoder {
                 (Some(stem), Some(pool), blocks, Vec::new(), 512)
             }
             EncoderKind::Small => {
-                let convs = vec![
-                    ConvNorm::new(3, 32, 3, 2, 1, n, g, device),
-                    ConvNorm::new(32, 64, 3, 2, 1, n, g, device),
-                    ConvNorm::new(64, 64, 3, 2, 1, n, g, device),
-                ];
+                let mut hw = cfg.crop_size;
+                let mut convs = Vec::new();
+                for (i, (cin, cout)) in [(3, 32), (32, 64), (64, 64)].into_iter().enumerate() {
+                    let (c, out) = ConvNorm::new(cin, cout, 3, 2, 1, n, g, device).plan(hw, i == 0);
+                    convs.push(c);
+                    hw = out;
+                }
                 (None, None, Vec::new(), convs, 64)
             }
         };
