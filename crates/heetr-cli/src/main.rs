@@ -3,6 +3,7 @@
 
 mod collect;
 mod data;
+mod eval;
 
 use clap::{Parser, Subcommand};
 
@@ -28,6 +29,8 @@ enum Cmd {
     /// Roll scripted experts out in simulation and write MCAP episodes.
     #[command(subcommand)]
     Collect(collect::CollectCmd),
+    /// Roll a trained policy (or the scripted expert) out in MuJoCo; report success over seeds.
+    Eval(eval::EvalArgs),
 }
 
 fn main() {
@@ -39,6 +42,7 @@ fn main() {
     let result = match cli.cmd {
         Cmd::Data(cmd) => data::run(cmd),
         Cmd::Collect(cmd) => collect::run(cmd),
+        Cmd::Eval(args) => eval::run(args),
     };
     if let Err(err) = result {
         // One clear message, no backtrace: user mistakes are not crashes.

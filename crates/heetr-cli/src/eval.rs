@@ -1,0 +1,176 @@
+//! `heetr eval`: score a trained policy (or the scripted expert) in MuJoCo.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::{Args, ValueEnum};
+use heetr_eval::{checkpoint_groups, evaluate, EpisodeResult, EvalSpec, GoalMode, PolicySpec};
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum GoalArg {
+    /// The expert rolled out from the same initial state; its first-success frame.
+    Expert,
+    /// The first-success frame of a random training demo (PLEX); needs --demos.
+    Demo,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PolicyArg {
+    Expert,
+}
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Checkpoint dir, run dir (final checkpoint) or a file in a checkpoint dir. Repeat once per
+    /// training seed: each is a group, and the report gives mean +- std over groups.
+    #[arg(long, required_unless_present = "policy")]
+    pub checkpoint: Vec<PathBuf>,
+    /// Score the scripted expert instead (an upper bound, and a check of the env).
+    #[arg(long, conflicts_with = "checkpoint")]
+    pub policy: Option<PolicyArg>,
+    /// Task name, e.g. door-lock (Meta-World, `-v3` optional).
+    #[arg(long)]
+    pub task: String,
+    #[arg(long, default_value = "metaworld")]
+    pub suite: String,
+    #[arg(long, default_value_t = 50)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 500)]
+    pub max_steps: u32,
+    /// `info.success` must hold this many consecutive steps (PLEX: 5).
+    #[arg(long, default_value_t = 5)]
+    pub success_hold: u32,
+    #[arg(long, value_enum, default_value_t = GoalArg::Expert)]
+    pub goal: GoalArg,
+    /// Dataset of training demos for `--goal demo`.
+    #[arg(long)]
+    pub demos: Option<PathBuf>,
+    /// Parallel env servers.
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
+    /// Write GIFs (goal beside the camera view) of the first N episodes of each group.
+    #[arg(long, default_value_t = 0)]
+    pub video: usize,
+    /// First variation of the test split; episodes use consecutive variations from it.
+    #[arg(long, default_value_t = 0)]
+    pub first_variation: u64,
+    /// Seeds the choice of demo goals.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Use each run's best checkpoint by validation loss (reported as best-of-N), not the final one.
+    #[arg(long)]
+    pub best: bool,
+    /// Camera for the expert's videos (checkpoints use their own cameras).
+    #[arg(long, default_value = "corner")]
+    pub camera: String,
+    #[arg(long, default_value_t = 84)]
+    pub resolution: u32,
+    /// Python interpreter of the env server (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+pub fn run(args: EvalArgs) -> Result<()> {
+    let goal = match (args.goal, &args.demos) {
+        (GoalArg::Expert, _) => GoalMode::Expert,
+        (GoalArg::Demo, Some(d)) => GoalMode::Demo { dataset: d.clone() },
+        (GoalArg::Demo, None) => {
+            bail!("--goal demo needs --demos DATASET_DIR (the training demos of the task)")
+        }
+    };
+    if args.success_hold == 0 {
+        bail!("--success-hold must be at least 1");
+    }
+    let groups = if args.policy.is_some() {
+        vec![("expert".to_string(), PolicySpec::Expert)]
+    } else {
+        checkpoint_groups(&args.checkpoint, args.best)?
+    };
+    let python = heetr_env::python::discover(args.python.as_deref())?;
+    let server = heetr_env::ServerConfig::new(python);
+    let spec = EvalSpec {
+        suite: args.suite.clone(),
+        task: args.task.clone(),
+        cameras: vec![args.camera.clone()],
+        resolution: args.resolution,
+        episodes: args.episodes,
+        max_steps: args.max_steps,
+        success_hold: args.success_hold,
+        first_variation: args.first_variation,
+        workers: args.workers,
+        goal,
+        videos: args.video,
+        out: args.out.clone(),
+        seed: args.seed,
+    };
+    let bar = ProgressBar::new((args.episodes * groups.len()) as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "eval {bar:30} {pos}/{len} episodes  {msg}  [{elapsed} < {eta}]",
+        )
+        .expect("valid template"),
+    );
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let wins = std::sync::atomic::AtomicUsize::new(0);
+    let progress = |_: &str, e: &EpisodeResult| {
+        use std::sync::atomic::Ordering::Relaxed;
+        let n = done.fetch_add(1, Relaxed) + 1;
+        let k = wins.fetch_add(e.success as usize, Relaxed) + e.success as usize;
+        bar.set_message(format!("success {k}/{n}"));
+        bar.inc(1);
+    };
+    let report = evaluate(&spec, &groups, &server, &progress)?;
+    bar.finish_and_clear();
+
+    println!(
+        "{} {}: {} episodes per group, {}, goal: {}, success held {} steps, cap {} steps",
+        report.suite,
+        report.task,
+        report.episodes_per_group,
+        report.variations,
+        report.goal,
+        report.success_hold,
+        report.max_steps
+    );
+    println!(
+        "{:<28} {:<12} {:>9} {:>8} {:>17}",
+        "group", "checkpoint", "success", "rate", "Wilson 95%"
+    );
+    let mut failed = 0;
+    for g in &report.groups {
+        println!(
+            "{:<28} {:<12} {:>4}/{:<4} {:>7.1}% {:>7.1}% - {:>5.1}%",
+            g.name,
+            g.checkpoint_label,
+            g.successes,
+            g.episodes_run,
+            100.0 * g.success_rate,
+            100.0 * g.wilson95.0,
+            100.0 * g.wilson95.1
+        );
+        for e in &g.errors {
+            eprintln!("  error: {e}");
+        }
+        failed += g.errors.len();
+    }
+    if report.groups.len() > 1 {
+        println!(
+            "mean over {} groups: {:.1}% +- {:.1}% (sample std)",
+            report.over_groups.n,
+            100.0 * report.over_groups.mean,
+            100.0 * report.over_groups.std
+        );
+    }
+    println!("results: {}", args.out.join("results.json").display());
+    if args.video > 0 {
+        println!("videos:  {}/*.gif", args.out.display());
+    }
+    if failed > 0 {
+        bail!("{failed} episode(s) could not be run (see the errors above); the {} finished ones are in results.json",
+            report.groups.iter().map(|g| g.episodes_run).sum::<usize>());
+    }
+    Ok(())
+}

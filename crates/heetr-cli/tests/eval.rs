@@ -1,0 +1,286 @@
+//! `heetr eval` against the real Meta-World env server (needs the repo's .venv, which
+//! scripts/setup_python.sh creates; CI always has it).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use heetr_core::{Device, Heetr, ModelConfig};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
+}
+
+fn venv_python() -> Option<PathBuf> {
+    let p = repo().join(".venv/bin/python");
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("skipping: no {} (run scripts/setup_python.sh)", p.display());
+        None
+    }
+}
+
+fn heetr(args: &[&str], python: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_heetr"))
+        .args(args)
+        .env("HEETR_PYTHON", python)
+        .current_dir(repo())
+        .output()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn results(dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.join("results.json")).unwrap()).unwrap()
+}
+
+/// A tiny untrained checkpoint: the mechanics of loading, fitting and acting, not its skill.
+fn tiny_checkpoint(dir: &Path, cameras: &[&str], action_dim: usize) -> PathBuf {
+    let cfg = ModelConfig {
+        cameras: cameras.iter().map(|s| s.to_string()).collect(),
+        image_size: 84,
+        crop_size: 76,
+        proprio_dim: 8,
+        action_dim,
+        window: 8,
+        width: 32,
+        heads: 2,
+        layers: 1,
+        ..ModelConfig::small()
+    };
+    let m = Heetr::new(&cfg, &Device::flex()).unwrap();
+    let out = dir.join("ckpt");
+    m.save(&out).unwrap();
+    out
+}
+
+#[test]
+fn expert_reaches_its_known_success_on_door_unlock() {
+    let Some(py) = venv_python() else { return };
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("expert");
+    let o = heetr(
+        &[
+            "eval",
+            "--policy",
+            "expert",
+            "--task",
+            "door-unlock",
+            "--episodes",
+            "3",
+            "--max-steps",
+            "200",
+            "--workers",
+            "2",
+            "--video",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &py,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let r = results(&out);
+    let g = &r["groups"][0];
+    // sim-facts: the door-unlock expert succeeds on every variation in ~47 steps.
+    assert_eq!(g["successes"], 3, "{}", text(&o));
+    assert_eq!(g["episodes"].as_array().unwrap().len(), 3);
+    assert_eq!(r["task"], "door-unlock-v3");
+    assert_eq!(r["success_hold"], 5);
+    assert!(r["versions"]["mujoco"].as_str().unwrap().starts_with("3.3"));
+    let lo = g["wilson95"][0].as_f64().unwrap();
+    assert!(lo > 0.3 && lo < 0.5, "Wilson lower bound for 3/3: {lo}");
+    assert!(out
+        .join(g["episodes"][0]["video"].as_str().unwrap())
+        .exists());
+    assert!(text(&o).contains("3/3"), "{}", text(&o));
+}
+
+#[test]
+fn tiny_checkpoint_runs_two_short_episodes_and_reports() {
+    let Some(py) = venv_python() else { return };
+    let d = tempfile::tempdir().unwrap();
+    let ckpt = tiny_checkpoint(d.path(), &["corner"], 4);
+    let out = d.path().join("eval");
+    let o = heetr(
+        &[
+            "eval",
+            "--checkpoint",
+            ckpt.to_str().unwrap(),
+            "--task",
+            "door-lock",
+            "--episodes",
+            "2",
+            "--max-steps",
+            "15",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &py,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let r = results(&out);
+    assert_eq!(r["goal"], "expert");
+    let g = &r["groups"][0];
+    assert_eq!(g["checkpoint_label"], "final");
+    assert_eq!(g["config_hash"].as_str().unwrap().len(), 64);
+    let eps = g["episodes"].as_array().unwrap();
+    assert_eq!(eps.len(), 2);
+    for (i, e) in eps.iter().enumerate() {
+        assert_eq!(e["index"], i);
+        assert!(e["length"].as_u64().unwrap() <= 15);
+    }
+    assert_ne!(eps[0]["variation"], eps[1]["variation"]);
+}
+
+#[test]
+fn misfit_checkpoint_and_unknown_task_fail_clearly() {
+    let Some(py) = venv_python() else { return };
+    let d = tempfile::tempdir().unwrap();
+    let ckpt = tiny_checkpoint(d.path(), &["corner"], 7);
+    let out = d.path().join("eval");
+    let o = heetr(
+        &[
+            "eval",
+            "--checkpoint",
+            ckpt.to_str().unwrap(),
+            "--task",
+            "door-lock",
+            "--episodes",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &py,
+    );
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(
+        t.contains("does not fit") && t.contains("action_dim 7") && !t.contains("panicked"),
+        "{t}"
+    );
+    let wrong_cam = tiny_checkpoint(&d.path().join("b"), &["agentview"], 4);
+    let o = heetr(
+        &[
+            "eval",
+            "--checkpoint",
+            wrong_cam.to_str().unwrap(),
+            "--task",
+            "door-lock",
+            "--episodes",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &py,
+    );
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(
+        t.contains("the checkpoint needs cameras [\"agentview\"]")
+            && t.contains("no camera 'agentview'"),
+        "{t}"
+    );
+    let o = heetr(
+        &[
+            "eval",
+            "--policy",
+            "expert",
+            "--task",
+            "door-lok",
+            "--episodes",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &py,
+    );
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(t.contains("door-lok") && !t.contains("panicked"), "{t}");
+    let o = heetr(
+        &[
+            "eval",
+            "--checkpoint",
+            "/nonexistent/run",
+            "--task",
+            "door-lock",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &py,
+    );
+    assert!(
+        text(&o).contains("/nonexistent/run: does not exist"),
+        "{}",
+        text(&o)
+    );
+}
+
+#[test]
+fn a_server_that_dies_mid_episode_fails_that_episode_only() {
+    let Some(py) = venv_python() else { return };
+    let d = tempfile::tempdir().unwrap();
+    // The first server started through this wrapper dies on its 60th step; later ones are healthy.
+    let mark = d.path().join("died-once");
+    let wrapper = d.path().join("python");
+    let patch = "import os, sys, runpy; import heetr_env.suites.metaworld as m; \
+        orig = m.MetaWorldEnv.step; n = [0]\n\
+def step(self, *a, **k):\n    n[0] += 1\n    if n[0] == 60: os._exit(9)\n    return orig(self, *a, **k)\n\
+m.MetaWorldEnv.step = step; sys.argv = ['heetr_env.server']; runpy.run_module('heetr_env.server', run_name='__main__')";
+    std::fs::write(
+        &wrapper,
+        format!(
+            "#!/bin/sh\nif [ -e '{m}' ]; then exec '{py}' \"$@\"; fi\ntouch '{m}'\nexec '{py}' -u -c \"$PATCH\"\n",
+            m = mark.display(),
+            py = py.display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(
+        &wrapper,
+        std::os::unix::fs::PermissionsExt::from_mode(0o755),
+    )
+    .unwrap();
+    let out = d.path().join("eval");
+    let o = Command::new(env!("CARGO_BIN_EXE_heetr"))
+        .args([
+            "eval",
+            "--policy",
+            "expert",
+            "--task",
+            "door-unlock",
+            "--episodes",
+            "3",
+            "--max-steps",
+            "100",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .env("HEETR_PYTHON", &wrapper)
+        .env("PATCH", patch)
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(
+        t.contains("could not be run") && t.contains("episode 1"),
+        "{t}"
+    );
+    let r = results(&out);
+    let g = &r["groups"][0];
+    // Episode 0 (~50 steps) finished on the first server, episode 1 died with it, episode 2 ran on a fresh one.
+    assert_eq!(g["episodes_run"], 2, "{t}");
+    assert_eq!(g["errors"].as_array().unwrap().len(), 1);
+}

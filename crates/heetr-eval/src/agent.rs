@@ -1,0 +1,166 @@
+//! What acts in an evaluation episode: the scripted expert, or a learned policy from a checkpoint.
+
+use std::path::{Path, PathBuf};
+
+use heetr_core::{Device, Heetr, ModelConfig, Policy, PolicyOptions};
+use heetr_env::Observation;
+
+use crate::error::{EvalError, Result};
+
+/// Something that picks actions from observations.
+pub trait Agent {
+    /// Starts an episode. `goal` has one frame per camera (None for the expert, which reads the
+    /// privileged state instead).
+    fn reset(&mut self, goal: Option<&[Vec<u8>]>) -> Result<()>;
+    /// The action for `obs`.
+    fn act(&mut self, obs: &Observation) -> Result<Vec<f64>>;
+    /// Whether the env must send the expert's action with each observation.
+    fn wants_expert(&self) -> bool {
+        false
+    }
+}
+
+/// The suite's scripted policy (privileged state, goal injected), through the same rollout path.
+pub struct ExpertAgent;
+
+impl Agent for ExpertAgent {
+    fn reset(&mut self, _goal: Option<&[Vec<u8>]>) -> Result<()> {
+        Ok(())
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Vec<f64>> {
+        obs.expert_action
+            .clone()
+            .ok_or_else(|| EvalError::Env("the env server sent no expert action".into()))
+    }
+    fn wants_expert(&self) -> bool {
+        true
+    }
+}
+
+/// A trained model behind heetr-core's cached [`Policy`]: each control step encodes only the new
+/// frame and runs the transformer once.
+pub struct PolicyAgent {
+    policy: Policy,
+    feed_proprio: bool,
+    low: Vec<f64>,
+    high: Vec<f64>,
+}
+
+impl PolicyAgent {
+    pub fn new(model: &Heetr, feed_proprio: bool, low: Vec<f64>, high: Vec<f64>) -> Self {
+        let opts = PolicyOptions {
+            use_proprio: feed_proprio,
+            ..PolicyOptions::default()
+        };
+        PolicyAgent {
+            policy: Policy::new(model, opts),
+            feed_proprio,
+            low,
+            high,
+        }
+    }
+}
+
+impl Agent for PolicyAgent {
+    fn reset(&mut self, goal: Option<&[Vec<u8>]>) -> Result<()> {
+        let goal =
+            goal.ok_or_else(|| EvalError::Input("a learned policy needs a goal image".into()))?;
+        let refs: Vec<&[u8]> = goal.iter().map(|g| g.as_slice()).collect();
+        self.policy
+            .reset(&refs)
+            .map_err(|e| EvalError::Model(e.to_string()))
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Vec<f64>> {
+        let frames: Vec<&[u8]> = obs.images.iter().map(|i| i.data.as_slice()).collect();
+        let proprio: Vec<f32> = obs.proprio.iter().map(|&x| x as f32).collect();
+        let a = self
+            .policy
+            .act(&frames, self.feed_proprio.then_some(proprio.as_slice()))
+            .map_err(|e| EvalError::Model(e.to_string()))?;
+        Ok(a.iter()
+            .zip(self.low.iter().zip(&self.high))
+            .map(|(&x, (&lo, &hi))| (x as f64).clamp(lo, hi))
+            .collect())
+    }
+}
+
+/// A checkpoint directory (`config.json` + `model.safetensors`), resolved from what the user gave.
+#[derive(Debug, Clone)]
+pub struct CheckpointRef {
+    pub dir: PathBuf,
+    /// `final` or `best-of-N`.
+    pub label: String,
+    pub config: ModelConfig,
+    /// sha256 of `config.json`, recorded with the numbers.
+    pub config_hash: String,
+}
+
+fn is_checkpoint(dir: &Path) -> bool {
+    dir.join(heetr_core::checkpoint::CONFIG_FILE).is_file()
+        && dir.join(heetr_core::checkpoint::WEIGHTS_FILE).is_file()
+}
+
+/// Accepts a checkpoint directory, a file inside one, or a run directory. For a run directory the
+/// final checkpoint is used, or with `best` the best by validation loss, labelled best-of-N
+/// (N = how many checkpoints the run kept), so nobody mistakes a selected number for a final one.
+pub fn resolve_checkpoint(path: &Path, best: bool) -> Result<CheckpointRef> {
+    let not_found = |why: &str| EvalError::Input(format!("{}: {why}", path.display()));
+    if !path.exists() {
+        return Err(not_found("does not exist"));
+    }
+    let (dir, label) = if path.is_file() {
+        let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        (dir, "final".to_string())
+    } else if is_checkpoint(path) && !best {
+        (path.to_path_buf(), "final".to_string())
+    } else {
+        let ckpts = path.join("checkpoints");
+        let mut steps: Vec<PathBuf> = std::fs::read_dir(&ckpts)
+            .map_err(|_| {
+                not_found("is neither a checkpoint (config.json + model.safetensors) nor a run directory with checkpoints/")
+            })?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| is_checkpoint(p) && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step-")))
+            .collect();
+        steps.sort();
+        if best {
+            let b = ckpts.join("best");
+            if !is_checkpoint(&b) {
+                return Err(not_found(
+                    "--best: the run has no checkpoints/best (no validation ran?)",
+                ));
+            }
+            (b, format!("best-of-{}", steps.len().max(1)))
+        } else {
+            let last = steps
+                .pop()
+                .ok_or_else(|| not_found("the run has no checkpoints yet"))?;
+            (last, "final".to_string())
+        }
+    };
+    if !is_checkpoint(&dir) {
+        return Err(EvalError::Input(format!(
+            "{}: not a checkpoint directory (needs config.json and model.safetensors)",
+            dir.display()
+        )));
+    }
+    let cfg_path = dir.join(heetr_core::checkpoint::CONFIG_FILE);
+    let bytes = std::fs::read(&cfg_path)
+        .map_err(|e| EvalError::Input(format!("{}: {e}", cfg_path.display())))?;
+    let config: ModelConfig = serde_json::from_slice(&bytes).map_err(|e| {
+        EvalError::Input(format!("{}: not a model config: {e}", cfg_path.display()))
+    })?;
+    use sha2::Digest;
+    let config_hash = format!("{:x}", sha2::Sha256::digest(&bytes));
+    Ok(CheckpointRef {
+        dir,
+        label,
+        config,
+        config_hash,
+    })
+}
+
+pub fn load_model(ckpt: &CheckpointRef) -> Result<Heetr> {
+    Heetr::load(&ckpt.dir, &Device::flex())
+        .map_err(|e| EvalError::Model(format!("{}: {e}", ckpt.dir.display())))
+}
