@@ -203,7 +203,9 @@ def train_bench(c, b, steps):
 
 @torch.no_grad()
 def infer_bench(c, steps):
-    """PLEX-style eval step: re-encode the whole 30-frame window, run the transformer once."""
+    """Per-step eval latency at a full window. cache=False is PLEX's step (re-encode the goal and
+    all 30 frames, run the transformer); cache=True encodes only the new frame (as heetr-core's
+    Policy). Median over steps after the first."""
     torch.manual_seed(0)
     rng = np.random.default_rng(1)
     m = Heetr(c).eval()
@@ -216,6 +218,7 @@ def infer_bench(c, steps):
     out = []
     for cache in (True, False):
         feats = None
+        gf_cached = None
         times = []
         for _ in range(steps):
             t0 = time.perf_counter()
@@ -223,8 +226,9 @@ def infer_bench(c, steps):
                 new = [crop(img, c["crop"], False, rng) for _ in range(c["cams"])]
                 nf = torch.cat([e(x) for e, x in zip(m.encoders, new)], 1)
                 feats = nf.repeat(w, 1) if feats is None else torch.cat([feats[1:], nf], 0)
-                gf = torch.cat([e(x) for e, x in zip(m.encoders, goal)], 1)
-                m.forward_features(gf, feats, proprio, action, pad)
+                if gf_cached is None:  # the goal is encoded once per episode, as in Rust
+                    gf_cached = torch.cat([e(x) for e, x in zip(m.encoders, goal)], 1)
+                m.forward_features(gf_cached, feats, proprio, action, pad)
             else:
                 fr = [crop(np.repeat(img, w, 0), c["crop"], False, rng) for _ in range(c["cams"])]
                 gf, ff = m.encode(goal, fr)

@@ -363,55 +363,6 @@ pub fn frames_to_tensor(
     Tensor::from_data(TensorData::new(buf, [n, 3, c, c]), device)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn gemm_conv_equals_burn_conv() {
-        use burn::tensor::module::conv2d;
-        use burn::tensor::ops::ConvOptions;
-        use burn::tensor::Distribution;
-        let dev = Device::flex();
-        for (c, o, hw, k, s, p) in [
-            (3, 4, 7, 3, 1, 1),
-            (4, 5, 6, 3, 2, 1),
-            (4, 6, 5, 1, 2, 0),
-            (2, 3, 9, 7, 2, 3),
-        ] {
-            let x = Tensor::<4>::random([2, c, hw, hw], Distribution::Normal(0.0, 1.0), &dev);
-            let w = Tensor::<4>::random([o, c, k, k], Distribution::Normal(0.0, 1.0), &dev);
-            let bias = Tensor::<1>::random([o], Distribution::Normal(0.0, 1.0), &dev);
-            let a = conv2d(
-                x.clone(),
-                w.clone(),
-                Some(bias.clone()),
-                ConvOptions::new([s, s], [p, p], [1, 1], 1),
-            );
-            let b = conv2d_gemm(x, w, Some(bias), s, p);
-            assert_eq!(a.dims(), b.dims());
-            let d: f32 = (a - b).abs().max().into_scalar();
-            assert!(d < 1e-4, "{d}");
-        }
-    }
-
-    #[test]
-    fn centre_crop_picks_the_middle_and_scales() {
-        // 1 frame 4x4, value = pixel index, crop 2 -> rows 1..3, cols 1..3.
-        let mut d = vec![0u8; 4 * 4 * 3];
-        for p in 0..16 {
-            for c in 0..3 {
-                d[p * 3 + c] = (p * 3 + c) as u8;
-            }
-        }
-        let o = crop_to_chw(&d, 1, 4, 2, None);
-        assert_eq!(o.len(), 12);
-        assert!((o[0] - (5.0 * 3.0) / 255.0).abs() < 1e-6); // (y=1,x=1), channel 0
-        assert!((o[4] - (5.0 * 3.0 + 1.0) / 255.0).abs() < 1e-6); // channel 1 plane
-        assert!((o[3] - (10.0 * 3.0) / 255.0).abs() < 1e-6); // (y=2,x=2)
-    }
-}
-
 /// Convolution as one batch-folded GEMM: `k*k` strided slices of the padded input form the
 /// im2col matrix `[B*Ho*Wo, C*k*k]`, multiplied once by the `[C*k*k, O]` weight. burn-flex runs
 /// convs per image with the weight re-packed each time, which is slow when Ho*Wo is small (the
@@ -464,4 +415,53 @@ pub fn conv2d_gemm(
         y = y + bias.reshape([1, o]);
     }
     y.reshape([b, ho, wo, o]).permute([0, 3, 1, 2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gemm_conv_equals_burn_conv() {
+        use burn::tensor::module::conv2d;
+        use burn::tensor::ops::ConvOptions;
+        use burn::tensor::Distribution;
+        let dev = Device::flex();
+        for (c, o, hw, k, s, p) in [
+            (3, 4, 7, 3, 1, 1),
+            (4, 5, 6, 3, 2, 1),
+            (4, 6, 5, 1, 2, 0),
+            (2, 3, 9, 7, 2, 3),
+        ] {
+            let x = Tensor::<4>::random([2, c, hw, hw], Distribution::Normal(0.0, 1.0), &dev);
+            let w = Tensor::<4>::random([o, c, k, k], Distribution::Normal(0.0, 1.0), &dev);
+            let bias = Tensor::<1>::random([o], Distribution::Normal(0.0, 1.0), &dev);
+            let a = conv2d(
+                x.clone(),
+                w.clone(),
+                Some(bias.clone()),
+                ConvOptions::new([s, s], [p, p], [1, 1], 1),
+            );
+            let b = conv2d_gemm(x, w, Some(bias), s, p);
+            assert_eq!(a.dims(), b.dims());
+            let d: f32 = (a - b).abs().max().into_scalar();
+            assert!(d < 1e-4, "{d}");
+        }
+    }
+
+    #[test]
+    fn centre_crop_picks_the_middle_and_scales() {
+        // 1 frame 4x4, value = pixel index, crop 2 -> rows 1..3, cols 1..3.
+        let mut d = vec![0u8; 4 * 4 * 3];
+        for p in 0..16 {
+            for c in 0..3 {
+                d[p * 3 + c] = (p * 3 + c) as u8;
+            }
+        }
+        let o = crop_to_chw(&d, 1, 4, 2, None);
+        assert_eq!(o.len(), 12);
+        assert!((o[0] - (5.0 * 3.0) / 255.0).abs() < 1e-6); // (y=1,x=1), channel 0
+        assert!((o[4] - (5.0 * 3.0 + 1.0) / 255.0).abs() < 1e-6); // channel 1 plane
+        assert!((o[3] - (10.0 * 3.0) / 255.0).abs() < 1e-6); // (y=2,x=2)
+    }
 }
