@@ -4,6 +4,7 @@
 mod collect;
 mod data;
 mod eval;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -31,6 +32,10 @@ enum Cmd {
     Collect(collect::CollectCmd),
     /// Roll a trained policy (or the scripted expert) out in MuJoCo; report success over seeds.
     Eval(eval::EvalArgs),
+    /// Pretrain on a p_D mixture of heteromodal datasets from a TOML config (configs/).
+    Pretrain(train::TrainArgs),
+    /// Fine-tune a pretrained checkpoint (--init) on a target dataset with frozen groups.
+    Finetune(train::FinetuneArgs),
 }
 
 fn main() {
@@ -43,6 +48,8 @@ fn main() {
         Cmd::Data(cmd) => data::run(cmd),
         Cmd::Collect(cmd) => collect::run(cmd),
         Cmd::Eval(args) => eval::run(args),
+        Cmd::Pretrain(args) => train::pretrain(args),
+        Cmd::Finetune(args) => train::finetune(args),
     };
     if let Err(err) = result {
         // One clear message, no backtrace: user mistakes are not crashes.

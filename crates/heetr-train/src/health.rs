@@ -25,7 +25,7 @@ pub fn singular_values(x: &[f32], n: usize, d: usize) -> Vec<f64> {
 /// 0 when every row is the same point.
 pub fn effective_rank(singular: &[f64]) -> f64 {
     let total: f64 = singular.iter().sum();
-    if !(total > 1e-12) {
+    if total.is_nan() || total <= 1e-12 {
         return 0.0;
     }
     let h: f64 = singular

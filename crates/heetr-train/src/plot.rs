@@ -175,7 +175,8 @@ fn render(
     val: &BTreeMap<String, Vec<(f64, f64)>>,
 ) -> Vec<u8> {
     let mut c = Canvas::new();
-    let series: Vec<(String, Vec<(f64, f64)>, bool)> = train
+    type Series = (String, Vec<(f64, f64)>, bool);
+    let series: Vec<Series> = train
         .iter()
         .map(|(k, v)| (k.clone(), smooth(v), false))
         .chain(

@@ -23,16 +23,14 @@ pub struct SyntheticSpec {
     pub max_steps: usize,
     /// Square image size.
     pub image: u32,
-    /// Camera name (empty: no camera at all, a proprio + action dataset).
-    pub camera: String,
+    /// Camera names, each showing the same scene (empty: no video, a proprio + action dataset).
+    pub cameras: Vec<String>,
     /// Proprio dimension (0: absent). Values: position, then zeros.
     pub proprio_dim: usize,
     /// Action dimension (0: absent, an MD dataset). Values: velocity, then zeros.
     pub action_dim: usize,
-    /// Task name (episodes cycle through `task-0`, `task-1`, ... when `tasks` > 1).
-    pub task: String,
-    /// Number of tasks.
-    pub tasks: usize,
+    /// Task names; episodes cycle through them.
+    pub tasks: Vec<String>,
     /// Seed.
     pub seed: u64,
 }
@@ -44,11 +42,10 @@ impl Default for SyntheticSpec {
             min_steps: 12,
             max_steps: 20,
             image: 16,
-            camera: "corner".into(),
+            cameras: vec!["corner".into()],
             proprio_dim: 4,
             action_dim: 2,
-            task: "synthetic".into(),
-            tasks: 1,
+            tasks: vec!["synthetic".into()],
             seed: 0,
         }
     }
@@ -63,19 +60,14 @@ pub fn write_dataset(dir: &Path, spec: &SyntheticSpec) -> Result<()> {
         let steps = rng.gen_range(spec.min_steps..=spec.max_steps);
         let v: [f32; 2] = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
         let p0: [f32; 2] = [rng.gen_range(0.0..s as f32), rng.gen_range(0.0..s as f32)];
-        let task = if spec.tasks > 1 {
-            format!("{}-{}", spec.task, e % spec.tasks)
-        } else {
-            spec.task.clone()
-        };
+        let task = spec.tasks[e % spec.tasks.len().max(1)].clone();
         let info = fixtures::info(
             &format!("ep{e:04}"),
             &task,
-            if spec.camera.is_empty() {
-                vec![]
-            } else {
-                vec![fixtures::camera(&spec.camera, spec.image, spec.image)]
-            },
+            spec.cameras
+                .iter()
+                .map(|c| fixtures::camera(c, spec.image, spec.image))
+                .collect(),
             spec.proprio_dim,
             spec.action_dim,
         );
@@ -102,10 +94,9 @@ pub fn write_dataset(dir: &Path, spec: &SyntheticSpec) -> Result<()> {
             for (k, x) in a.iter_mut().take(2).enumerate() {
                 *x = v[k];
             }
-            let images = [frame.as_slice()];
-            let n = usize::from(!spec.camera.is_empty());
+            let images: Vec<&[u8]> = spec.cameras.iter().map(|_| frame.as_slice()).collect();
             w.push(Step {
-                images: &images[..n],
+                images: &images,
                 proprio: (spec.proprio_dim > 0).then_some(p.as_slice()),
                 action: (spec.action_dim > 0).then_some(a.as_slice()),
             })?;

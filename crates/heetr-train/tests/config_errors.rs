@@ -50,7 +50,7 @@ fn a_dataset_sharing_no_modality() {
         &f.path("blind"),
         &SyntheticSpec {
             episodes: 3,
-            camera: String::new(),
+            cameras: vec![],
             seed: 9,
             ..Default::default()
         },
@@ -77,7 +77,7 @@ fn a_camera_the_model_needs_is_missing() {
             episodes: 3,
             proprio_dim: 0,
             action_dim: 0,
-            camera: "other".into(),
+            cameras: vec!["other".into()],
             seed: 3,
             ..Default::default()
         },
@@ -126,7 +126,7 @@ fn window_longer_than_every_episode() {
             "datasets[0] \"md\"",
             "model.window",
             "longer than every episode",
-            "steps; lower model.window",
+            "steps); lower model.window",
         ],
     );
 }
@@ -145,4 +145,29 @@ fn unknown_keys_and_bad_values() {
     );
     let e = err(&f, &f.tiny(), &["freeze.transformer=\"half\""]);
     has(&e, &["all-but-last-N"]);
+}
+
+#[test]
+fn shipped_configs_parse_and_pass_the_static_checks() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let mut n = 0;
+    for sub in ["metaworld", "robosuite"] {
+        for e in std::fs::read_dir(root.join(sub)).unwrap() {
+            let p = e.unwrap().path();
+            let c = heetr_train::config::load(&p, &[])
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let model = c.model.clone().unwrap_or_default();
+            heetr_train::data::check_static(&c, &model)
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            for d in &c.datasets {
+                assert!(
+                    d.path.is_relative(),
+                    "{}: paths are relative to the current directory",
+                    p.display()
+                );
+            }
+            n += 1;
+        }
+    }
+    assert_eq!(n, 8);
 }

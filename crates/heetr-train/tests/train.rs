@@ -289,10 +289,7 @@ fn divergence_stops_with_a_clear_message_and_keeps_the_checkpoint() {
     .unwrap();
     let e = {
         let _g = serial();
-        run.train(&mut Quiet)
-            .err()
-            .expect("must diverge")
-            .to_string()
+        run.train(&mut Quiet).expect_err("must diverge").to_string()
     };
     assert!(
         e.contains("diverged") && e.contains("last good checkpoint"),

@@ -1,0 +1,138 @@
+//! `heetr pretrain` / `heetr finetune` end to end with the shipped tiny configs, on stand-in
+//! data of the shapes `heetr collect` writes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use heetr_train::synthetic::{write_dataset, SyntheticSpec};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn heetr(cwd: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_heetr"))
+        .current_dir(cwd)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+fn metaworld_standin(root: &Path) {
+    let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let base = SyntheticSpec {
+        episodes: 8,
+        min_steps: 12,
+        max_steps: 20,
+        image: 84,
+        proprio_dim: 8,
+        action_dim: 4,
+        ..Default::default()
+    };
+    for (name, spec) in [
+        (
+            "md-pretrain",
+            SyntheticSpec {
+                proprio_dim: 0,
+                action_dim: 0,
+                seed: 1,
+                ..base.clone()
+            },
+        ),
+        (
+            "ms-pretrain",
+            SyntheticSpec {
+                seed: 2,
+                ..base.clone()
+            },
+        ),
+        (
+            "target",
+            SyntheticSpec {
+                tasks: names(&["door-lock-v3", "box-close-v3"]),
+                seed: 3,
+                ..base
+            },
+        ),
+    ] {
+        write_dataset(&root.join("data/metaworld").join(name), &spec).unwrap();
+    }
+}
+
+#[test]
+fn a_bad_config_value_is_one_line_and_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    metaworld_standin(dir.path());
+    let cfg = repo().join("configs/metaworld/pretrain-heetr-tiny.toml");
+    let cfg = cfg.to_str().unwrap();
+    for (set, want) in [
+        ("datasets.0.probability=0.9", "sum to 1"),
+        ("train.stepz=3", "stepz"),
+        ("datasets.0.losses.action=1.0", "video-only"),
+    ] {
+        let o = heetr(dir.path(), &["pretrain", "--config", cfg, "--set", set]);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{set}: {e}");
+        assert_eq!(e.trim_end().lines().count(), 1, "{set}: not one line: {e}");
+        assert!(e.starts_with("error: ") && e.contains(want), "{set}: {e}");
+        assert!(!e.contains("panicked"), "{e}");
+    }
+    let o = heetr(dir.path(), &["finetune", "--config", cfg]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--init"), "{}", stderr(&o));
+}
+
+#[test]
+fn tiny_pretrain_then_finetune_then_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    metaworld_standin(dir.path());
+    let cfgs = repo().join("configs/metaworld");
+    let pre = cfgs.join("pretrain-heetr-tiny.toml");
+    let o = heetr(
+        dir.path(),
+        &[
+            "pretrain",
+            "--config",
+            pre.to_str().unwrap(),
+            "--set",
+            "train.steps=6",
+            "--set",
+            "train.checkpoint_every=3",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run = dir.path().join("runs/pretrain-heetr-tiny");
+    assert!(run.join("loss.png").is_file() && run.join("checkpoints/step-000006").is_dir());
+    // --resume on a finished run needs no other flag and does no more steps.
+    let o = heetr(
+        dir.path(),
+        &["pretrain", "--resume", "--out", "runs/pretrain-heetr-tiny"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("(0 in this process)"));
+    let ft = cfgs.join("finetune-tiny.toml");
+    let o = heetr(
+        dir.path(),
+        &[
+            "finetune",
+            "--config",
+            ft.to_str().unwrap(),
+            "--init",
+            "runs/pretrain-heetr-tiny",
+            "--set",
+            "train.steps=4",
+            "--out",
+            "runs/ft",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let resolved = std::fs::read_to_string(dir.path().join("runs/ft/config.toml")).unwrap();
+    assert!(
+        resolved.contains("[model]") && resolved.contains("init = "),
+        "{resolved}"
+    );
+}
