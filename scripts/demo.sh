@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# The whole HEETR pipeline at toy scale on a fresh machine, in minutes on a 2-core CPU:
+#   setup -> collect (MD videos, MS demos, target demos) -> pretrain -> finetune -> eval.
+# It shows the real pipeline (real MuJoCo, real MCAP files, real training) on tiny data and tiny
+# models; it claims nothing about the paper's numbers (see docs/RESULTS.md for those).
+#
+#   scripts/demo.sh [--out DIR]        # default DIR: demo-out
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+OUT="demo-out"
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --out) OUT="$2"; shift 2 ;;
+    -h|--help) sed -n 2,8p "$0"; exit 0 ;;
+    *) echo "demo.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
+  esac
+done
+cd "$ROOT"
+mkdir -p "$OUT"
+OUT="$(cd "$OUT" && pwd)"
+step() { echo; echo "==> $* [$(date +%H:%M:%S)]"; }
+
+step "setup: Python env server (apt GL libraries + .venv) and the heetr binary"
+scripts/setup_python.sh --no-dev
+# The dev profile builds every dependency at opt-level 3 and shares artifacts with the tests.
+cargo build -q -p heetr-cli
+TARGET="${CARGO_TARGET_DIR:-target}"
+case "$TARGET" in /*) ;; *) TARGET="$ROOT/$TARGET" ;; esac
+HEETR="$TARGET/debug/heetr"
+DATA="$OUT/data/metaworld"
+
+step "collect: MD videos (video only) of two pretraining tasks"
+"$HEETR" collect metaworld --tasks reach,drawer-close --episodes 3 --modalities video \
+  --only-successful --out "$DATA/md-pretrain"
+step "collect: MS demos (video + proprio + action) of two other pretraining tasks"
+"$HEETR" collect metaworld --tasks door-open,drawer-open --episodes 3 --only-successful \
+  --out "$DATA/ms-pretrain"
+step "collect: target-task demos (door-lock)"
+"$HEETR" collect metaworld --tasks door-lock --episodes 5 --only-successful --out "$DATA/target"
+"$HEETR" data info "$DATA/target"
+
+step "pretrain HEETR (MD p=0.3 with the video loss, MS p=0.7 with action + video), tiny config"
+"$HEETR" pretrain --config configs/metaworld/pretrain-heetr-tiny.toml --out "$OUT/runs/pretrain" \
+  --set "datasets.0.path=$DATA/md-pretrain" --set "datasets.1.path=$DATA/ms-pretrain"
+
+step "finetune on the 5 shortest door-lock demos (encoder frozen, last block trains)"
+"$HEETR" finetune --config configs/metaworld/finetune-tiny.toml --init "$OUT/runs/pretrain" \
+  --out "$OUT/runs/finetune" --set "datasets.0.path=$DATA/target"
+
+step "eval in MuJoCo: 4 episodes on held-out test variations, goal from the expert"
+"$HEETR" eval --checkpoint "$OUT/runs/finetune" --task door-lock --episodes 4 --max-steps 150 \
+  --video 2 --out "$OUT/eval"
+"$HEETR" eval --policy expert --task door-lock --episodes 4 --max-steps 150 --out "$OUT/eval-expert"
+
+step "done"
+echo "datasets:     $DATA/{md-pretrain,ms-pretrain,target}  (inspect: heetr data info DIR)"
+echo "loss curves:  $OUT/runs/pretrain/loss.png  $OUT/runs/finetune/loss.png"
+echo "eval results: $OUT/eval/results.json  (expert upper bound: $OUT/eval-expert/results.json)"
+echo "videos:       $OUT/eval/*.gif (goal on the left)"
+echo "A tiny model trained for seconds is not expected to succeed; the numbers that mean something are in docs/RESULTS.md."
