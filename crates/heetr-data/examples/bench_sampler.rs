@@ -35,20 +35,34 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    let args: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .map(|a| a.parse().expect("a number"))
+        .collect();
     let episodes = *args.first().unwrap_or(&40);
     let steps = *args.get(1).unwrap_or(&150);
     let batches = *args.get(2).unwrap_or(&15);
     let dir = tempfile::tempdir().expect("tempdir");
     let t0 = Instant::now();
     for e in 0..episodes {
-        let inf = info(&format!("ep{e}"), "bench", vec![camera("corner", 84, 84)], 8, 4);
+        let inf = info(
+            &format!("ep{e}"),
+            "bench",
+            vec![camera("corner", 84, 84)],
+            8,
+            4,
+        );
         let mut w = EpisodeWriter::create(dir.path().join(format!("ep{e:04}.mcap")), inf).unwrap();
         for t in 0..steps {
             let f = frame(e, t);
             let p = [t as f32; 8];
             let a = [0.1f32; 4];
-            w.push(Step { images: &[&f], proprio: Some(&p), action: Some(&a) }).unwrap();
+            w.push(Step {
+                images: &[&f],
+                proprio: Some(&p),
+                action: Some(&a),
+            })
+            .unwrap();
         }
         w.finish(true, Some(steps as u32 - 5)).unwrap();
     }
@@ -61,11 +75,18 @@ fn main() {
         (episodes * steps * 84 * 84 * 3) as f64 / disk as f64,
         1e3 * write_s / episodes as f64
     );
-    let cfg = SamplerConfig { window: 30, batch_size: 256, goal: GoalSource::SameEpisode, seed: 0 };
+    let cfg = SamplerConfig {
+        window: 30,
+        batch_size: 256,
+        goal: GoalSource::SameEpisode,
+        seed: 0,
+    };
     let windows = cfg.batch_size as f64;
 
     // Warm RAM cache, one thread.
-    let ram = Arc::new(WindowSampler::new(&ds, cfg.clone(), Arc::new(EpisodeCache::new(usize::MAX))).unwrap());
+    let ram = Arc::new(
+        WindowSampler::new(&ds, cfg.clone(), Arc::new(EpisodeCache::new(usize::MAX))).unwrap(),
+    );
     let t = Instant::now();
     for e in 0..ds.len() {
         ram.cache().get(e, &ds.path_of(e)).unwrap();
