@@ -66,11 +66,18 @@ REQ="$ROOT/python/requirements.txt"
 say "installing $(basename "$REQ") into the venv"
 "$VENV/bin/python" -m pip install --disable-pip-version-check -q -r "$REQ"
 
+# 3b. robosuite 1.5.2, lean: python/requirements-robosuite.txt (robosuite and its runtime
+# dependencies, all pinned) with --no-deps, because robosuite's declared dependencies would build
+# evdev from source and pull unused IK packages (that file says why). pip skips what is present.
+say "installing requirements-robosuite.txt (--no-deps) into the venv"
+"$VENV/bin/python" -m pip install --disable-pip-version-check -q --no-deps -r "$ROOT/python/requirements-robosuite.txt"
+
 # 4. Smoke test: the server's suites import and a GL context can be made.
-say "checking: import metaworld, mujoco; offscreen GL (MUJOCO_GL=${MUJOCO_GL:-egl})"
+say "checking: import metaworld, robosuite, mujoco; offscreen GL (MUJOCO_GL=${MUJOCO_GL:-egl})"
 MUJOCO_GL="${MUJOCO_GL:-egl}" PYTHONPATH="$ROOT/python" "$VENV/bin/python" -W ignore -c '
 import mujoco, metaworld, numpy, heetr_env
+import robosuite
 ctx = mujoco.GLContext(8, 8); ctx.make_current(); ctx.free()
-print("[setup_python] ok: mujoco", mujoco.__version__, "numpy", numpy.__version__, "heetr_env", heetr_env.__version__)
+print("[setup_python] ok: mujoco", mujoco.__version__, "robosuite", robosuite.__version__, "numpy", numpy.__version__, "heetr_env", heetr_env.__version__)
 '
 say "done: the heetr binary finds $VENV/bin/python by itself (or pass --python / set HEETR_PYTHON)"

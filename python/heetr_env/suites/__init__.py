@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import importlib
 
-SUITES = {"metaworld": "heetr_env.suites.metaworld"}
+SUITES = {"metaworld": "heetr_env.suites.metaworld", "robosuite": "heetr_env.suites.robosuite"}
 
 
 class EnvError(Exception):
