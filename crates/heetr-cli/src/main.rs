@@ -4,6 +4,7 @@
 mod collect;
 mod data;
 mod eval;
+mod sweep;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -36,6 +37,9 @@ enum Cmd {
     Pretrain(train::TrainArgs),
     /// Fine-tune a pretrained checkpoint (--init) on a target dataset with frozen groups.
     Finetune(train::FinetuneArgs),
+    /// Run a grid of pretrainings and fine-tune + eval cells (local or Slurm), idempotently.
+    #[command(subcommand)]
+    Sweep(sweep::SweepCmd),
 }
 
 fn main() {
@@ -50,6 +54,7 @@ fn main() {
         Cmd::Eval(args) => eval::run(args),
         Cmd::Pretrain(args) => train::pretrain(args),
         Cmd::Finetune(args) => train::finetune(args),
+        Cmd::Sweep(cmd) => sweep::run(cmd),
     };
     if let Err(err) = result {
         // One clear message, no backtrace: user mistakes are not crashes.

@@ -1,0 +1,499 @@
+//! The sweep spec (TOML, unknown fields rejected) and its expansion into jobs.
+//!
+//! ```toml
+//! out = "runs/figure2-tiny"          # sweep directory, relative to the working directory
+//!
+//! [[pretrain]]                       # stage 1: one job per entry (`heetr pretrain`)
+//! name = "heetr"
+//! config = "configs/metaworld/pretrain-heetr-tiny.toml"
+//! set = ["train.steps=10"]
+//!
+//! [[method]]                         # a curve of the figure
+//! name = "no-pretraining"
+//! label = "HEETR (no pretr)"
+//! config = "configs/figure2/scratch-tiny.toml"   # no `init`: trained with `heetr pretrain`
+//!
+//! [[method]]
+//! name = "heetr"
+//! label = "HEETR"
+//! init = "heetr"                     # a [[pretrain]] name: `heetr finetune --init <its run>`
+//! config = "configs/metaworld/finetune-tiny.toml"
+//!
+//! [grid]                             # stage 2: tasks x demos x methods x seeds cells
+//! tasks = ["door-lock-v3"]
+//! demos = [5, 10]
+//! seeds = [0]
+//! methods = ["no-pretraining", "heetr"]   # optional, default: every [[method]]
+//!
+//! [cell]                             # overrides added to every cell's training
+//! set = ['datasets.0.filter.tasks=["{task}"]', "datasets.0.filter.shortest={demos}", "train.seed={seed}"]
+//!
+//! [eval]
+//! episodes = 50
+//! max_steps = 500
+//! args = ["--seed", "{seed}"]
+//! ```
+//! Placeholders in `set` and `args`: `{task}`, `{demos}`, `{seed}`, `{method}`, `{cell}`.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SweepError};
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Spec {
+    /// Sweep directory: `pretrain/`, `cells/`, `logs/`, `slurm/`, the aggregates.
+    pub out: PathBuf,
+    /// The `heetr` binary the jobs run. Default: the binary running the sweep.
+    #[serde(default)]
+    pub heetr: Option<PathBuf>,
+    #[serde(default)]
+    pub pretrain: Vec<PretrainSpec>,
+    #[serde(default)]
+    pub method: Vec<MethodSpec>,
+    pub grid: GridSpec,
+    #[serde(default)]
+    pub cell: CellSpec,
+    pub eval: EvalSpec,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PretrainSpec {
+    pub name: String,
+    pub config: PathBuf,
+    #[serde(default)]
+    pub set: Vec<String>,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MethodSpec {
+    pub name: String,
+    /// Legend label. Default: the name.
+    #[serde(default)]
+    pub label: Option<String>,
+    /// A `[[pretrain]]` name. Absent: trained from scratch with `heetr pretrain`.
+    #[serde(default)]
+    pub init: Option<String>,
+    pub config: PathBuf,
+    #[serde(default)]
+    pub set: Vec<String>,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridSpec {
+    pub tasks: Vec<String>,
+    pub demos: Vec<u32>,
+    pub seeds: Vec<u64>,
+    #[serde(default)]
+    pub methods: Option<Vec<String>>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellSpec {
+    #[serde(default)]
+    pub set: Vec<String>,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalSpec {
+    pub episodes: u32,
+    pub max_steps: u32,
+    #[serde(default)]
+    pub args: Vec<String>,
+}
+
+/// What a job trains and evaluates.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum JobKind {
+    Pretrain {
+        name: String,
+    },
+    Cell {
+        task: String,
+        demos: u32,
+        seed: u64,
+        method: String,
+        label: String,
+        /// Index of the pretraining job this cell fine-tunes from.
+        init: Option<usize>,
+    },
+}
+
+/// One unit of work: one pretraining, or one training + eval cell. The index is stable for a
+/// given spec (pretrainings first, then cells in task, demos, method, seed order) and is the
+/// Slurm array task id.
+#[derive(Debug, Clone, Serialize)]
+pub struct Job {
+    pub index: usize,
+    pub id: String,
+    pub kind: JobKind,
+    /// `<out>/pretrain/<name>` or `<out>/cells/<id>`; holds `run/`, `eval/`, the markers.
+    pub dir: PathBuf,
+    pub log: PathBuf,
+    /// Argument vectors run one after another (without the program).
+    pub steps: Vec<Vec<String>>,
+}
+
+impl Job {
+    /// The done marker: a cell's copy of its eval `results.json`, or a pretraining's summary.
+    pub fn results(&self) -> PathBuf {
+        self.dir.join("results.json")
+    }
+    pub fn failed_marker(&self) -> PathBuf {
+        self.dir.join("failed.json")
+    }
+    pub fn started_marker(&self) -> PathBuf {
+        self.dir.join("started.json")
+    }
+    pub fn run_dir(&self) -> PathBuf {
+        self.dir.join("run")
+    }
+    pub fn eval_dir(&self) -> PathBuf {
+        self.dir.join("eval")
+    }
+    pub fn is_pretrain(&self) -> bool {
+        matches!(self.kind, JobKind::Pretrain { .. })
+    }
+    pub fn init(&self) -> Option<usize> {
+        match self.kind {
+            JobKind::Cell { init, .. } => init,
+            JobKind::Pretrain { .. } => None,
+        }
+    }
+}
+
+fn bad(msg: impl Into<String>) -> SweepError {
+    SweepError::Spec(msg.into())
+}
+
+impl Spec {
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(SweepError::io(path))?;
+        let spec: Spec = toml::from_str(&text).map_err(|e| SweepError::Parse {
+            path: path.to_path_buf(),
+            msg: e.message().to_string(),
+        })?;
+        spec.check()?;
+        Ok(spec)
+    }
+
+    fn check(&self) -> Result<()> {
+        let mut names = BTreeSet::new();
+        for p in &self.pretrain {
+            check_name("pretrain", &p.name)?;
+            if !names.insert(p.name.as_str()) {
+                return Err(bad(format!("pretrain {:?} is listed twice", p.name)));
+            }
+        }
+        let mut methods = BTreeSet::new();
+        for m in &self.method {
+            check_name("method", &m.name)?;
+            if !methods.insert(m.name.as_str()) {
+                return Err(bad(format!("method {:?} is listed twice", m.name)));
+            }
+            if let Some(i) = &m.init {
+                if !names.contains(i.as_str()) {
+                    return Err(bad(format!(
+                        "method {:?}: init {i:?} is not a [[pretrain]] name (have {:?})",
+                        m.name, names
+                    )));
+                }
+            }
+        }
+        if let Some(sel) = &self.grid.methods {
+            for m in sel {
+                if !methods.contains(m.as_str()) {
+                    return Err(bad(format!(
+                        "grid.methods: {m:?} is not a [[method]] name (have {methods:?})"
+                    )));
+                }
+            }
+        }
+        for t in &self.grid.tasks {
+            check_name("task", t)?;
+        }
+        let empty = |what: &str, n: usize| {
+            if n == 0 {
+                Err(bad(format!("grid.{what} is empty")))
+            } else {
+                Ok(())
+            }
+        };
+        empty("tasks", self.grid.tasks.len())?;
+        empty("demos", self.grid.demos.len())?;
+        empty("seeds", self.grid.seeds.len())?;
+        if self.method.is_empty() {
+            return Err(bad("no [[method]]: nothing to train"));
+        }
+        if self.eval.episodes == 0 {
+            return Err(bad("eval.episodes must be at least 1"));
+        }
+        Ok(())
+    }
+
+    /// The selected methods, in spec order.
+    pub fn methods(&self) -> Vec<&MethodSpec> {
+        match &self.grid.methods {
+            None => self.method.iter().collect(),
+            Some(sel) => sel
+                .iter()
+                .filter_map(|n| self.method.iter().find(|m| &m.name == n))
+                .collect(),
+        }
+    }
+
+    /// Every job of the sweep, pretrainings first.
+    pub fn expand(&self) -> Result<Vec<Job>> {
+        let out = &self.out;
+        let mut jobs = Vec::new();
+        for p in &self.pretrain {
+            let id = format!("pretrain.{}", p.name);
+            let dir = out.join("pretrain").join(&p.name);
+            let mut args = vec![
+                "pretrain".to_string(),
+                "--config".into(),
+                path_str(&p.config),
+                "--out".into(),
+                path_str(&dir.join("run")),
+                "--resume".into(),
+            ];
+            for s in &p.set {
+                args.push("--set".into());
+                args.push(s.clone());
+            }
+            jobs.push(Job {
+                index: jobs.len(),
+                log: out.join("logs").join(format!("{id}.log")),
+                id,
+                kind: JobKind::Pretrain {
+                    name: p.name.clone(),
+                },
+                dir,
+                steps: vec![args],
+            });
+        }
+        let methods = self.methods();
+        for task in &self.grid.tasks {
+            for &demos in &self.grid.demos {
+                for m in &methods {
+                    for &seed in &self.grid.seeds {
+                        let id = format!("{}.{task}.d{demos}.s{seed}", m.name);
+                        let dir = out.join("cells").join(&id);
+                        let vars = Vars {
+                            task,
+                            demos,
+                            seed,
+                            method: &m.name,
+                            cell: &id,
+                        };
+                        let init = m
+                            .init
+                            .as_ref()
+                            .map(|n| self.pretrain.iter().position(|p| &p.name == n).unwrap());
+                        let mut train = vec![match init {
+                            None => "pretrain".to_string(),
+                            Some(_) => "finetune".to_string(),
+                        }];
+                        train.extend(["--config".into(), path_str(&m.config)]);
+                        if let Some(i) = init {
+                            train.extend(["--init".into(), path_str(&jobs[i].run_dir())]);
+                        }
+                        train.extend([
+                            "--out".into(),
+                            path_str(&dir.join("run")),
+                            "--resume".into(),
+                        ]);
+                        for s in m.set.iter().chain(&self.cell.set) {
+                            train.push("--set".into());
+                            train.push(vars.fill(s)?);
+                        }
+                        let mut eval = vec![
+                            "eval".to_string(),
+                            "--checkpoint".into(),
+                            path_str(&dir.join("run")),
+                            "--task".into(),
+                            task.clone(),
+                            "--episodes".into(),
+                            self.eval.episodes.to_string(),
+                            "--max-steps".into(),
+                            self.eval.max_steps.to_string(),
+                            "--out".into(),
+                            path_str(&dir.join("eval")),
+                        ];
+                        for a in &self.eval.args {
+                            eval.push(vars.fill(a)?);
+                        }
+                        jobs.push(Job {
+                            index: jobs.len(),
+                            log: out.join("logs").join(format!("{id}.log")),
+                            kind: JobKind::Cell {
+                                task: task.clone(),
+                                demos,
+                                seed,
+                                method: m.name.clone(),
+                                label: m.label.clone().unwrap_or_else(|| m.name.clone()),
+                                init,
+                            },
+                            id,
+                            dir,
+                            steps: vec![train, eval],
+                        });
+                    }
+                }
+            }
+        }
+        Ok(jobs)
+    }
+}
+
+fn check_name(what: &str, name: &str) -> Result<()> {
+    let ok = !name.is_empty()
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if ok {
+        Ok(())
+    } else {
+        Err(bad(format!(
+            "{what} name {name:?}: use letters, digits, '-' and '_' only"
+        )))
+    }
+}
+
+fn path_str(p: &Path) -> String {
+    p.to_string_lossy().into_owned()
+}
+
+struct Vars<'a> {
+    task: &'a str,
+    demos: u32,
+    seed: u64,
+    method: &'a str,
+    cell: &'a str,
+}
+
+impl Vars<'_> {
+    fn fill(&self, template: &str) -> Result<String> {
+        let mut out = String::new();
+        let mut rest = template;
+        while let Some(start) = rest.find('{') {
+            out.push_str(&rest[..start]);
+            let after = &rest[start + 1..];
+            let Some(end) = after.find('}') else {
+                out.push_str(&rest[start..]);
+                return Ok(out);
+            };
+            let key = &after[..end];
+            let val = match key {
+                "task" => self.task.to_string(),
+                "demos" => self.demos.to_string(),
+                "seed" => self.seed.to_string(),
+                "method" => self.method.to_string(),
+                "cell" => self.cell.to_string(),
+                // Not a placeholder (e.g. a TOML inline table): keep it verbatim.
+                k if k.contains(['=', ' ', '"', ',']) || k.is_empty() => format!("{{{k}}}"),
+                k => {
+                    return Err(bad(format!(
+                        "{template:?}: unknown placeholder {{{k}}} (have {{task}}, {{demos}}, {{seed}}, {{method}}, {{cell}})"
+                    )))
+                }
+            };
+            out.push_str(&val);
+            rest = &after[end + 1..];
+        }
+        out.push_str(rest);
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) const SPEC: &str = r#"
+out = "sweep"
+[[pretrain]]
+name = "heetr"
+config = "pre.toml"
+set = ["train.steps=3"]
+[[method]]
+name = "scratch"
+config = "scratch.toml"
+[[method]]
+name = "heetr"
+label = "HEETR"
+init = "heetr"
+config = "ft.toml"
+[grid]
+tasks = ["door-lock-v3", "box-close-v3"]
+demos = [5, 10]
+seeds = [0, 1]
+[cell]
+set = ['datasets.0.filter.tasks=["{task}"]', "datasets.0.filter.shortest={demos}", "train.seed={seed}"]
+[eval]
+episodes = 3
+max_steps = 20
+args = ["--seed", "{seed}"]
+"#;
+
+    fn parse(s: &str) -> Result<Spec> {
+        let spec: Spec = toml::from_str(s).map_err(|e| bad(e.to_string()))?;
+        spec.check()?;
+        Ok(spec)
+    }
+
+    #[test]
+    fn expands_the_grid_pretrain_first() {
+        let jobs = parse(SPEC).unwrap().expand().unwrap();
+        assert_eq!(jobs.len(), 1 + 2 * 2 * 2 * 2);
+        assert_eq!(jobs[0].id, "pretrain.heetr");
+        assert_eq!(jobs[1].id, "scratch.door-lock-v3.d5.s0");
+        assert_eq!(jobs[1].steps[0][0], "pretrain");
+        let ft = jobs
+            .iter()
+            .find(|j| j.id == "heetr.box-close-v3.d10.s1")
+            .unwrap();
+        assert_eq!(ft.init(), Some(0));
+        let a = ft.steps[0].join(" ");
+        assert!(a.starts_with("finetune --config ft.toml --init sweep/pretrain/heetr/run"));
+        assert!(
+            a.contains(r#"datasets.0.filter.tasks=["box-close-v3"]"#),
+            "{a}"
+        );
+        assert!(a.contains("datasets.0.filter.shortest=10 --set train.seed=1"));
+        let e = ft.steps[1].join(" ");
+        assert!(e.ends_with("--out sweep/cells/heetr.box-close-v3.d10.s1/eval --seed 1"));
+        for (i, j) in jobs.iter().enumerate() {
+            assert_eq!(j.index, i);
+        }
+    }
+
+    #[test]
+    fn rejects_unknown_fields_and_bad_references() {
+        let e = parse(&SPEC.replace("episodes = 3", "episodes = 3\nepisodez = 4")).unwrap_err();
+        assert!(e.to_string().contains("episodez"), "{e}");
+        let e = parse(&SPEC.replace("init = \"heetr\"", "init = \"nope\"")).unwrap_err();
+        assert!(e.to_string().contains("not a [[pretrain]] name"), "{e}");
+        let e = parse(&SPEC.replace("{seed}\"]\n[eval]", "{sed}\"]\n[eval]"))
+            .unwrap()
+            .expand()
+            .unwrap_err();
+        assert!(e.to_string().contains("unknown placeholder {sed}"), "{e}");
+    }
+
+    #[test]
+    fn method_selection() {
+        let s = SPEC.replace("seeds = [0, 1]", "seeds = [0]\nmethods = [\"heetr\"]");
+        let jobs = parse(&s).unwrap().expand().unwrap();
+        assert_eq!(jobs.len(), 1 + 4);
+        assert!(jobs[1..].iter().all(|j| j.id.starts_with("heetr.")));
+    }
+}

@@ -1,0 +1,183 @@
+#!/usr/bin/env bash
+# Reproduce the paper's Figure 2 (Meta-World ML45, section 3) through `heetr sweep`.
+#
+#   scripts/figure2.sh [--budget tiny|cpu|paper] [--launcher local|slurm] [--seeds N] [--out DIR]
+#                      [-j K] [--plot-only] [-- EXTRA `heetr sweep run` FLAGS]
+#
+# Steps: collect (reused when already there) -> write DIR/figure2.toml (the sweep spec) ->
+# `heetr sweep run` (pretrain HEETR = MD video p=0.3 + MS p=0.7, and HEETR (no video) = MS only;
+# then per target task x demos x method x seed one training + eval cell) -> aggregate
+# (DIR/figure2.csv, DIR/figure2.json) -> plot (DIR/figure2.png, DIR/figure2.svg).
+#
+# Budgets:
+#   tiny   1 target task (door-lock), 5 demos, 2 cells (no pretraining, HEETR), tiny model and
+#          10-step runs, 2 eval episodes of at most 40 steps: a smoke test of minutes.
+#   cpu    door-lock and box-close, 10 demos, all three methods, the small encoder, 300 pretraining
+#          and 200 fine-tuning steps at batch 8, 3 seeds, 20 eval episodes: about 2 h on 2 cores.
+#   paper  5 target tasks x {5,10,25,50,75} demos x 3 methods x 10 seeds, configs/metaworld/*.toml
+#          (15 epochs pretraining, 10 epochs of 500 batches of 256 windows of length 30 at lr 5e-4
+#          per cell), 50 eval episodes: a cluster job (`--launcher slurm -- --gpus 1 ...`).
+# Rerunning is idempotent: finished cells are skipped, failed ones rerun (`heetr sweep status`).
+# With --launcher slurm the script returns once everything is submitted (nothing has to stay
+# running); run it again with --plot-only when `heetr sweep status DIR/figure2.toml` shows done.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+
+BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR=1 PLOT_ONLY=0 EXTRA=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --budget) BUDGET=$2; shift 2 ;;
+    --launcher) LAUNCHER=$2; shift 2 ;;
+    --seeds) SEEDS=$2; shift 2 ;;
+    --out) OUT=$2; shift 2 ;;
+    -j|--parallel) PAR=$2; shift 2 ;;
+    --plot-only) PLOT_ONLY=1; shift ;;
+    --) shift; EXTRA=("$@"); break ;;
+    -h|--help) sed -n 2,24p "$0"; exit 0 ;;
+    *) echo "figure2.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
+  esac
+done
+case "$BUDGET" in tiny|cpu|paper) ;; *) echo "figure2.sh: --budget must be tiny, cpu or paper" >&2; exit 2 ;; esac
+case "$LAUNCHER" in local|slurm) ;; *) echo "figure2.sh: --launcher must be local or slurm" >&2; exit 2 ;; esac
+OUT=${OUT:-runs/figure2-$BUDGET}
+HEETR=${HEETR:-}
+if [ -z "$HEETR" ]; then
+  cargo build -q -p heetr-cli
+  HEETR="${CARGO_TARGET_DIR:-$ROOT/target}/debug/heetr"
+fi
+PY=${HEETR_PYTHON:-$ROOT/.venv/bin/python}
+mkdir -p "$OUT"
+OUT=$(cd "$OUT" && pwd)
+DATA=$OUT/data
+SPEC=$OUT/figure2.toml
+step() { echo "==> $* [$(date +%H:%M:%S)]"; }
+
+# ---------------------------------------------------------------- budget
+case "$BUDGET" in
+  tiny)
+    TASKS='"door-lock-v3"'; DEMOS='5'; NSEEDS=${SEEDS:-1}
+    METHODS='"no-pretraining", "heetr"'; PRETRAINS="heetr"
+    SFX=-tiny; PRE_STEPS=10; CELL_STEPS=10; EPISODES=2; MAX_STEPS=40
+    STEPSET='"train.checkpoint_every=10", "train.validate_every=10", "train.health_every=10"' ;;
+  cpu)
+    TASKS='"door-lock-v3", "box-close-v3"'; DEMOS='10'; NSEEDS=${SEEDS:-3}
+    METHODS='"no-pretraining", "no-video", "heetr"'; PRETRAINS="heetr no-video"
+    SFX=-tiny; PRE_STEPS=300; CELL_STEPS=200; EPISODES=20; MAX_STEPS=300
+    STEPSET='"train.checkpoint_every=100", "train.validate_every=100", "train.health_every=100"' ;;
+  paper)
+    TASKS='"door-lock-v3", "door-unlock-v3", "hand-insert-v3", "bin-picking-v3", "box-close-v3"'
+    DEMOS='5, 10, 25, 50, 75'; NSEEDS=${SEEDS:-10}
+    METHODS='"no-pretraining", "no-video", "heetr"'; PRETRAINS="heetr no-video"
+    SFX=""; PRE_STEPS=""; CELL_STEPS=""; EPISODES=50; MAX_STEPS=500; STEPSET="" ;;
+esac
+SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))
+
+# ---------------------------------------------------------------- collect
+if [ "$PLOT_ONLY" = 0 ]; then
+  step "collect ($BUDGET) into $DATA"
+  C=("$HEETR" collect metaworld --only-successful --workers "${HEETR_COLLECT_WORKERS:-2}" --python "$PY")
+  case "$BUDGET" in
+    tiny)
+      "${C[@]}" --tasks door-lock --episodes 5 --max-steps 200 --out "$DATA/target"
+      "${C[@]}" --tasks door-open --episodes 3 --max-steps 200 --out "$DATA/ms-pretrain"
+      "${C[@]}" --tasks reach --episodes 3 --max-steps 200 --modalities video --out "$DATA/md-pretrain" ;;
+    cpu)
+      "${C[@]}" --tasks door-lock,box-close --episodes 10 --out "$DATA/target"
+      "${C[@]}" --tasks pick-out-of-hole,door-open,pick-place-wall --episodes 15 --out "$DATA/ms-pretrain"
+      "${C[@]}" --benchmark ml45-train --episodes 3 --modalities video --out "$DATA/md-pretrain" ;;
+    paper)
+      "${C[@]}" --preset figure2 --out "$DATA" ;;
+  esac
+fi
+
+# ---------------------------------------------------------------- the sweep spec
+steps_set() { # $1 = steps ("" = the config's)
+  local s=$STEPSET
+  [ -n "$1" ] && s="\"train.steps=$1\"${s:+, $s}"
+  echo "$s"
+}
+PSET=$(steps_set "$PRE_STEPS"); CSET=$(steps_set "$CELL_STEPS")
+{
+  echo "# Written by scripts/figure2.sh --budget $BUDGET; rerun the script to regenerate."
+  echo "out = \"$OUT\""
+  echo "heetr = \"$HEETR\""
+  for p in $PRETRAINS; do
+    echo
+    echo "[[pretrain]]"
+    echo "name = \"$p\""
+    if [ "$p" = heetr ]; then
+      echo "config = \"configs/metaworld/pretrain-heetr$SFX.toml\""
+      echo "set = [\"datasets.0.path=$DATA/md-pretrain\", \"datasets.1.path=$DATA/ms-pretrain\"${PSET:+, $PSET}]"
+    else
+      echo "config = \"configs/metaworld/pretrain-no-video$SFX.toml\""
+      echo "set = [\"datasets.0.path=$DATA/ms-pretrain\"${PSET:+, $PSET}]"
+    fi
+  done
+  cat <<EOF
+
+[[method]]
+name = "no-pretraining"
+label = "HEETR (no pretr)"
+config = "configs/figure2/scratch$SFX.toml"
+set = ["datasets.0.path=$DATA/target"${CSET:+, $CSET}]
+EOF
+  if [[ $PRETRAINS == *no-video* ]]; then cat <<EOF
+
+[[method]]
+name = "no-video"
+label = "HEETR (no video)"
+init = "no-video"
+config = "configs/metaworld/finetune$SFX.toml"
+set = ["datasets.0.path=$DATA/target"${CSET:+, $CSET}]
+EOF
+  fi
+  cat <<EOF
+
+[[method]]
+name = "heetr"
+label = "HEETR"
+init = "heetr"
+config = "configs/metaworld/finetune$SFX.toml"
+set = ["datasets.0.path=$DATA/target"${CSET:+, $CSET}]
+
+[grid]
+tasks = [$TASKS]
+demos = [$DEMOS]
+seeds = [$SEEDLIST]
+methods = [$METHODS]
+
+[cell]
+set = ['datasets.0.filter.tasks=["{task}"]', "datasets.0.filter.shortest={demos}", "train.seed={seed}"]
+
+[eval]
+episodes = $EPISODES
+max_steps = $MAX_STEPS
+args = ["--seed", "{seed}", "--python", "$PY"]
+EOF
+} > "$SPEC.tmp"
+mv "$SPEC.tmp" "$SPEC"
+echo "sweep spec: $SPEC"
+
+# ---------------------------------------------------------------- run
+if [ "$PLOT_ONLY" = 0 ]; then
+  step "heetr sweep run ($LAUNCHER, $PAR at a time)"
+  "$HEETR" sweep run "$SPEC" --launcher "$LAUNCHER" -j "$PAR" "${EXTRA[@]}"
+  if [ "$LAUNCHER" = slurm ]; then
+    echo "submitted; when \`$HEETR sweep status $SPEC\` shows every job done:"
+    echo "  scripts/figure2.sh --budget $BUDGET --out $OUT --plot-only"
+    exit 0
+  fi
+fi
+
+# ---------------------------------------------------------------- aggregate + plot
+step "aggregate + plot"
+"$HEETR" sweep status "$SPEC" | tail -1
+"$HEETR" sweep aggregate "$SPEC"
+if "$PY" -c 'import matplotlib' 2>/dev/null; then
+  "$PY" scripts/plot_figure2.py "$OUT/figure2.json" --out "$OUT/figure2"
+else
+  echo "matplotlib missing in $PY: pip install -r python/requirements-dev.txt, then" >&2
+  echo "  $PY scripts/plot_figure2.py $OUT/figure2.json --out $OUT/figure2" >&2
+  exit 3
+fi
