@@ -1,5 +1,6 @@
 //! Save and load: `<dir>/model.safetensors` (every parameter and BatchNorm running statistic,
-//! named by its module path, e.g. `gpt.blocks.0.attn.qkv.weight`) plus `<dir>/config.json`.
+//! named by its module path, e.g. `gpt.blocks.0.attn.qkv.weight`), `<dir>/config.json`, and
+//! `<dir>/param_ids.json` (so a saved [`crate::Optimizer`] finds its parameters again).
 //!
 //! Loading is strict: before anything is applied, the file's header is compared with the
 //! model's tensors, and a shape mismatch (naming the tensor and both shapes), a missing tensor or
@@ -8,8 +9,9 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor};
 
 use crate::config::ModelConfig;
 use crate::error::{HeetrError, Result};
@@ -19,6 +21,48 @@ use crate::model::Heetr;
 pub const WEIGHTS_FILE: &str = "model.safetensors";
 /// Config file name inside a checkpoint directory.
 pub const CONFIG_FILE: &str = "config.json";
+/// Parameter ids by tensor path: burn keys optimizer state by parameter id, so a reloaded model
+/// gets its saved ids back and a saved [`crate::Optimizer`] resumes with its moments.
+pub const IDS_FILE: &str = "param_ids.json";
+
+#[derive(Default)]
+struct IdCollector {
+    path: Vec<String>,
+    ids: BTreeMap<String, u64>,
+}
+impl ModuleVisitor for IdCollector {
+    fn enter_module(&mut self, name: &str, _: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _: &str, _: &str) {
+        self.path.pop();
+    }
+    fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+        self.ids.insert(self.path.join("."), p.id.val());
+    }
+}
+
+struct IdSetter {
+    path: Vec<String>,
+    ids: BTreeMap<String, u64>,
+}
+impl ModuleMapper for IdSetter {
+    fn enter_module(&mut self, name: &str, _: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _: &str, _: &str) {
+        self.path.pop();
+    }
+    fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        match self.ids.get(&self.path.join(".")) {
+            Some(&id) => {
+                let (_, value, mapper) = p.consume();
+                Param::from_mapped_value(ParamId::from(id), value, mapper)
+            }
+            None => p,
+        }
+    }
+}
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> HeetrError + '_ {
     move |source| HeetrError::Io {
@@ -83,6 +127,10 @@ impl Heetr {
         let cfg_path = dir.join(CONFIG_FILE);
         std::fs::write(&cfg_path, serde_json::to_vec_pretty(self.config())?)
             .map_err(io(&cfg_path))?;
+        let mut ids = IdCollector::default();
+        self.visit(&mut ids);
+        let ids_path = dir.join(IDS_FILE);
+        std::fs::write(&ids_path, serde_json::to_vec(&ids.ids)?).map_err(io(&ids_path))?;
         let w = dir.join(WEIGHTS_FILE);
         let mut store = SafetensorsStore::from_file(&w).overwrite(true);
         self.save_into(&mut store)
@@ -100,6 +148,15 @@ impl Heetr {
         let cfg: ModelConfig = serde_json::from_slice(&bytes)?;
         let mut m = Heetr::new(&cfg, device)?;
         m.load_weights(dir.join(WEIGHTS_FILE))?;
+        let ids_path = dir.join(IDS_FILE);
+        if ids_path.exists() {
+            let ids: BTreeMap<String, u64> =
+                serde_json::from_slice(&std::fs::read(&ids_path).map_err(io(&ids_path))?)?;
+            m = m.map(&mut IdSetter {
+                path: Vec::new(),
+                ids,
+            });
+        }
         Ok(m)
     }
 

@@ -85,6 +85,49 @@ impl Optimizer {
         self.cfg.lr * ((self.step + 1) as f64 / w).min(1.0)
     }
 
+    /// Writes the AdamW moments (`<dir>/optimizer.bpk`) and the config + step counter
+    /// (`<dir>/optimizer.json`), so a resumed run continues the schedule and the moments.
+    pub fn save(&self, dir: impl AsRef<std::path::Path>) -> crate::Result<()> {
+        let dir = dir.as_ref();
+        let err = |msg: String| crate::HeetrError::Checkpoint {
+            path: dir.display().to_string(),
+            msg,
+        };
+        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+        let meta = serde_json::json!({ "config": self.cfg, "step": self.step });
+        std::fs::write(
+            dir.join("optimizer.json"),
+            serde_json::to_vec_pretty(&meta)?,
+        )
+        .map_err(|e| err(e.to_string()))?;
+        self.inner
+            .save(dir.join("optimizer.bpk"))
+            .map_err(|e| err(format!("{e:?}")))
+    }
+
+    /// Reads what [`Optimizer::save`] wrote.
+    pub fn load(dir: impl AsRef<std::path::Path>) -> crate::Result<Self> {
+        let dir = dir.as_ref();
+        let err = |msg: String| crate::HeetrError::Checkpoint {
+            path: dir.display().to_string(),
+            msg,
+        };
+        let bytes = std::fs::read(dir.join("optimizer.json")).map_err(|e| err(e.to_string()))?;
+        #[derive(Deserialize)]
+        struct Meta {
+            config: OptimConfig,
+            step: usize,
+        }
+        let meta: Meta = serde_json::from_slice(&bytes)?;
+        let mut o = Self::new(meta.config);
+        o.step = meta.step;
+        o.inner = o
+            .inner
+            .load(dir.join("optimizer.bpk"))
+            .map_err(|e| err(format!("{e:?}")))?;
+        Ok(o)
+    }
+
     /// Backward on `loss`, clip, update. Only parameters that require grad change.
     pub fn step(&mut self, model: Heetr, loss: Tensor<1>) -> (Heetr, StepStats) {
         let mut grads = GradientsParams::from_grads(loss.backward(), &model);

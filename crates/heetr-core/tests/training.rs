@@ -234,3 +234,36 @@ fn loading_other_shapes_names_the_tensor_and_both_shapes() {
     }
     let _ = Tensor::<1>::from_data(TensorData::new(vec![0.0f32], [1]), &Device::flex());
 }
+
+#[test]
+fn resumed_optimizer_continues_like_the_original() {
+    let cfg = tiny_config();
+    let dev = ad();
+    let mut m = Heetr::new(&cfg, &dev).unwrap();
+    let i = random_input(&cfg, 2, 15);
+    let w = LossWeights::default();
+    let mut opt = Optimizer::new(OptimConfig {
+        warmup_steps: 3,
+        ..Default::default()
+    });
+    for _ in 0..2 {
+        let l = losses(&m.forward(&i, false).unwrap(), &i, w, true);
+        (m, _) = opt.step(m, l.total);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    m.save(dir.path()).unwrap();
+    opt.save(dir.path()).unwrap();
+    let mut m2 = Heetr::load(dir.path(), &dev).unwrap();
+    let mut opt2 = Optimizer::load(dir.path()).unwrap();
+    assert_eq!((opt2.steps(), opt2.lr()), (opt.steps(), opt.lr()));
+    for _ in 0..2 {
+        let l = losses(&m.forward(&i, false).unwrap(), &i, w, true);
+        (m, _) = opt.step(m, l.total);
+        let l2 = losses(&m2.forward(&i, false).unwrap(), &i, w, true);
+        (m2, _) = opt2.step(m2, l2.total);
+    }
+    let a = to_vec(m.inference().forward(&i, false).unwrap().action_pred);
+    let b = to_vec(m2.inference().forward(&i, false).unwrap().action_pred);
+    // Same ids, same moments, same schedule: bit-identical (fresh moments differ by ~1e-4).
+    assert_eq!(max_abs_diff(&a, &b), 0.0, "resumed run diverged");
+}
