@@ -386,7 +386,7 @@ impl Run {
             })
             .collect();
         let health_frames = if t.health_every > 0 {
-            health_frames(&sources, &val_samplers, &model_cfg, t.health_windows)?
+            health_frames(&sources, &model_cfg, t.seed, t.health_windows)?
         } else {
             None
         };
@@ -623,8 +623,8 @@ fn validate(
     Ok((per, total))
 }
 
-/// Fixed frames for the effective rank: the real frames of the first `windows` windows of the
-/// first video dataset's validation batch 0, per model camera.
+/// Fixed frames for the effective rank: the real frames of `windows` windows drawn once (seeded)
+/// from the first video dataset's validation episodes, per model camera.
 struct HealthFrames {
     n: usize,
     per_camera: Vec<Vec<u8>>,
@@ -632,8 +632,8 @@ struct HealthFrames {
 
 fn health_frames(
     sources: &[Source],
-    samplers: &[Arc<WindowSampler>],
     cfg: &ModelConfig,
+    seed: u64,
     windows: usize,
 ) -> Result<Option<HealthFrames>> {
     let Some(i) = sources
@@ -642,10 +642,20 @@ fn health_frames(
     else {
         return Ok(None);
     };
-    let b = samplers[i].batch(0)?;
+    let sampler = WindowSampler::new(
+        &sources[i].validation,
+        heetr_data::sampler::SamplerConfig {
+            window: cfg.window,
+            batch_size: windows,
+            goal: sources[i].cfg.goal,
+            seed: crate::rng::mix(seed, 0x6865_616c),
+        },
+        Arc::new(heetr_data::EpisodeCache::new(256 << 20)),
+    )?;
+    let b = sampler.batch(0)?;
     let px = cfg.image_size * cfg.image_size * 3;
     let w = b.window;
-    let rows: Vec<usize> = (0..b.batch_size.min(windows) * w)
+    let rows: Vec<usize> = (0..b.batch_size * w)
         .filter(|&r| b.valid[r] && b.present[r / w].video)
         .collect();
     let per_camera = sources[i]
