@@ -1,8 +1,8 @@
 //! heetr-core: the HEETR model (paper section 2), its losses, parameter groups, save/load and a
 //! cached evaluation [`Policy`]. Built on burn 0.22.1; the backend is chosen by the [`Device`]
 //! (`Device::flex()` on CPU, `.autodiff()` for training; `wgpu`/`cuda` behind cargo features).
-//! It knows nothing of files formats of episodes or of Python: callers fill a [`ModelInput`]
-//! from plain host buffers.
+//! It knows nothing of episode file formats or of Python: callers fill a [`ModelInput`] from
+//! plain host buffers (images stay `u8` until the encoder).
 //!
 //! ```text
 //! let dev = Device::flex().autodiff();
@@ -13,7 +13,9 @@
 //! let l = losses(&out, &input, LossWeights { action: 1.0, video: Some((1.0, 1)) }, true);
 //! (model, _) = opt.step(model, l.total);            // AdamW + warm-up + global-norm clip
 //! model = model.set_trainable(&"encoder.corner".parse()?, false)?;   // freeze a group
-//! model.save("ckpt/")?; let model = Heetr::load("ckpt/", &dev)?;
+//! model.save("ckpt/")?; opt.save("ckpt/")?;          // resume: Heetr::load + Optimizer::load
+//! let model = Heetr::load("ckpt/", &dev)?;           // strict: names, shapes, config JSON
+//! let eval = model.inference();                     // synced BN stats, no autodiff/dropout
 //! let mut pol = Policy::new(&model, PolicyOptions::default());
 //! pol.reset(&[goal_img])?; let a = pol.act(&[frame], Some(&proprio))?;
 //! ```
@@ -22,6 +24,13 @@
 //! (crop + ResNet-18/small trunk + spatial softmax), [`transformer`] (GPT blocks), [`model`]
 //! (token layout, placeholders, heads), [`loss`], [`groups`] (freezing), [`train`] (AdamW step),
 //! [`clip`] (global-norm clipping), [`checkpoint`], [`policy`], [`error`].
+//!
+//! Train/eval semantics: `forward(.., train = true)` uses random crops, dropout and BatchNorm
+//! batch statistics (dropout and batch statistics also need an autodiff device and an unfrozen
+//! layer, burn's rule); `train = false` uses centre crops, no dropout and running statistics.
+//! Freezing a group ([`Heetr::set_trainable`]) only stops its gradients: BatchNorm statistics
+//! keep updating in training, as in PLEX. GPU backends are the optional `wgpu` / `cuda` features
+//! (not built or tested here); the model code is device-agnostic.
 
 pub mod checkpoint;
 pub mod clip;
