@@ -31,6 +31,7 @@ def wrap(a: float, period: float) -> float:
 
 class Expert:
     name = "base"
+    release_phase = 99  # the phase that opens the gripper on purpose (no regrasp from there)
 
     def __init__(self, env):
         self.env = env
@@ -57,14 +58,16 @@ class Expert:
         return float(q[0] - q[1])
 
     # --- control ---------------------------------------------------------------------------
-    def action(self, target, yaw: float, grip: float, gain: float = 1.0, max_pos: float = 1.0, ki: float = 0.0) -> np.ndarray:
+    def action(self, target, yaw: float, grip: float, gain: float = 1.0, max_pos: float = 1.0, ki: float = 0.0, want: R | None = None) -> np.ndarray:
+        """P(I) step towards `target` with the gripper down at `yaw` (or at orientation `want`)."""
         a = np.zeros(7)
         err = np.asarray(target) - self.eef_pos()
         if ki > 0.0:  # integral term against the OSC's steady-state error (contacts, gravity)
             self.ierr = np.clip(getattr(self, "ierr", np.zeros(3)) + err, -0.5, 0.5)
             err = err + ki * self.ierr
         a[:3] = np.clip(gain * err / POS_SCALE, -max_pos, max_pos)
-        want = R.from_euler("z", yaw) * DOWN
+        if want is None:
+            want = R.from_euler("z", yaw) * DOWN
         err = (want * self.eef_rot().inv()).as_rotvec()
         a[3:6] = np.clip(0.8 * err / ROT_SCALE, -1.0, 1.0)
         a[6] = grip
@@ -84,6 +87,7 @@ class Expert:
         self.phase = 0
         self.count = 0
         self.mem = {}
+        self.retries = 0
         self.ierr = np.zeros(3)
         self._cache_t = None
         self.yaw0 = float(np.arctan2(self.eef_rot().as_matrix()[1, 0], self.eef_rot().as_matrix()[0, 0]))
@@ -92,6 +96,10 @@ class Expert:
         t = int(self.env.timestep)
         if self._cache_t == t and self._cache_a is not None:
             return self._cache_a.copy()
+        if 3 <= self.phase < self.release_phase and self.grip_width() < 0.003:
+            # the fingers closed on nothing (a missed or dropped grasp): start over
+            self.phase, self.count, self.mem = 0, 0, {}
+            self.retries += 1
         a = np.clip(self.policy(), -1.0, 1.0).astype(np.float64)
         self._cache_t, self._cache_a = t, a
         return a.copy()
@@ -141,6 +149,7 @@ class LiftExpert(Expert):
 
 class StackExpert(Expert):
     name = "stack"
+    release_phase = 6
 
     def policy(self):
         a_body, b_body = self.env.cubeA.root_body, self.env.cubeB.root_body
@@ -183,6 +192,7 @@ class PickPlaceExpert(Expert):
     quadrant (env.target_bin_placements), release, rise."""
 
     name = "pick_place"
+    release_phase = 6
 
     def __init__(self, env):
         super().__init__(env)
@@ -194,7 +204,25 @@ class PickPlaceExpert(Expert):
         self.geom = geoms[0]
         self.half = np.array(m.geom_aabb[self.geom][3:6])
         self.aabb_c = np.array(m.geom_aabb[self.geom][0:3])
-        self.target = np.array(env.target_bin_placements[env.object_to_id[env.obj_to_use.lower()]])
+        self.oid = env.object_to_id[env.obj_to_use.lower()]
+        self.placement = np.array(env.target_bin_placements[self.oid])
+
+    def reset(self, obs) -> None:
+        super().reset(obs)
+        # the target quadrant of bin 2 (as env.not_in_bin), shrunk by a margin; aim at the
+        # placement moved 5 cm towards the robot base (the far quadrants are at the arm's reach)
+        env = self.env
+        lo = np.array(env.bin2_pos[:2], dtype=float)
+        if self.oid in (0, 2):
+            lo[0] -= env.bin_size[0] / 2
+        if self.oid < 2:
+            lo[1] -= env.bin_size[1] / 2
+        hi = lo + np.array(env.bin_size[:2]) / 2
+        base = np.array(env.sim.data.body_xpos[env.sim.model.body_name2id(self.robot.robot_model.root_body)])[:2]
+        p = self.placement[:2]
+        p = p + 0.05 * (base - p) / np.linalg.norm(base - p)
+        p = np.clip(p, lo + 0.05, hi - 0.05)
+        self.target = np.r_[p, self.placement[2]]
 
     def geom_frame(self):
         d = self.env.sim.data
@@ -214,17 +242,21 @@ class PickPlaceExpert(Expert):
             self.mem["yaw"] = yaw
             return self.pick(centre, yaw, grasp_dz, hover=hz + 0.06)
         yaw = self.mem["yaw"]
-        carry_z = 1.06
+        # carry with the object's bottom 10 cm above the bin floor: clears the walls, and stays
+        # low enough for the arm to reach the far quadrants
+        if "carry_z" not in self.mem:
+            self.mem["carry_z"] = min(self.eef_pos()[2] - (centre[2] - hz) + self.target[2] + 0.10, 1.1)
+        carry_z = self.mem["carry_z"]
         if self.phase == 3:  # lift straight up
             tgt = np.r_[self.eef_pos()[:2], carry_z]
-            if self.eef_pos()[2] > carry_z - 0.03:
+            if abs(self.eef_pos()[2] - carry_z) < 0.03:
                 self.next_phase()
             return self.action(tgt, yaw, 1.0)
         off = self.eef_pos()[:2] - centre[:2]
         if self.phase == 4:  # over the target quadrant
             self.count += 1
             tgt = np.r_[self.target[:2] + off, carry_z]
-            if np.linalg.norm(centre[:2] - self.target[:2]) < 0.02 or self.count > 150:
+            if np.linalg.norm(centre[:2] - self.target[:2]) < 0.025 or self.count > 150:
                 self.next_phase()
             return self.action(tgt, yaw, 1.0)
         if self.phase == 5:  # lower until the object is just above the bin floor
@@ -239,7 +271,7 @@ class PickPlaceExpert(Expert):
             if self.count >= 8:
                 self.next_phase()
             return self.action(self.eef_pos(), yaw, -1.0)
-        return self.action(np.r_[self.eef_pos()[:2], carry_z], yaw, -1.0)
+        return self.action(np.r_[self.eef_pos()[:2], self.target[2] + 0.25], yaw, -1.0)
 
 
 class NutExpert(Expert):
@@ -247,6 +279,7 @@ class NutExpert(Expert):
     turning the nut to the peg's symmetry, lower it over the peg, release, rise."""
 
     name = "nut"
+    release_phase = 7
 
     def __init__(self, env):
         super().__init__(env)
@@ -268,7 +301,10 @@ class NutExpert(Expert):
         if self.phase <= 2:
             yaw = self.yaw0 + wrap(nyaw + np.pi / 2 - self.yaw0, np.pi)  # fingers across the handle
             self.mem["yaw"] = yaw
-            return self.pick(h, yaw, 0.012, hover=0.06, close_steps=14, xy_tol=0.005)
+            out = h - c
+            out[2] = 0.0
+            grasp = h + 0.01 * out / max(np.linalg.norm(out), 1e-6)  # a little beyond the handle site
+            return self.pick(grasp, yaw, 0.012, hover=0.06, close_steps=14, xy_tol=0.005)
         carry_z = 1.05
         if self.phase == 3:
             tgt = np.r_[self.eef_pos()[:2], carry_z]
@@ -285,21 +321,28 @@ class NutExpert(Expert):
             return self.action(tgt, self.mem["yaw"], 1.0)
         cur = float(np.arctan2(self.eef_rot().as_matrix()[1, 0], self.eef_rot().as_matrix()[0, 0]))
         dyaw = wrap(self.mem["nyaw"] - nyaw, 2 * np.pi)
-        yaw = cur + float(np.clip(dyaw, -0.6, 0.6))
+        yaw = cur + float(np.clip(dyaw, -0.3, 0.3))
         off = self.eef_pos()[:2] - c[:2]
-        if self.phase == 4:  # over the peg, turning the nut
+        if self.phase == 4:  # turn the nut in place
+            self.count += 1
+            if abs(dyaw) < 0.05 or self.count > 80:
+                self.next_phase()
+            return self.action(np.r_[self.mem.setdefault("p4", self.eef_pos())[:2], carry_z], yaw, 1.0)
+        if self.phase == 5:  # over the peg
             self.count += 1
             tgt = np.r_[self.peg[:2] + off, carry_z]
             if (np.linalg.norm(c[:2] - self.peg[:2]) < 0.005 and abs(dyaw) < 0.05) or self.count > 150:
                 self.next_phase()
             return self.action(tgt, yaw, 1.0)
-        if self.phase == 5:  # lower around the peg
+        if self.phase == 6:  # lower around the peg
             self.count += 1
             tgt = np.r_[self.peg[:2] + off, self.eef_pos()[2] - (c[2] - 0.86)]
             if c[2] < 0.875 or self.count > 80:
                 self.next_phase()
+                self.mem["yaw_end"] = cur
             return self.action(tgt, yaw, 1.0, max_pos=0.5)
-        if self.phase == 6:
+        yaw = self.mem["yaw_end"]
+        if self.phase == 7:
             self.count += 1
             if self.count >= 8:
                 self.next_phase()
@@ -308,10 +351,13 @@ class NutExpert(Expert):
 
 
 class DoorExpert(Expert):
-    """Grasp the lever handle from above (fingers closing across it), press it down to free the
-    latch, then pull along the door's arc about the hinge until it is open."""
+    """Grasp the lever handle from the front, the gripper horizontal and its fingers closing
+    vertically across the lever (from above, the hand would hit the door panel); turn the lever
+    down along its arc to free the latch; pull along the door's arc about the hinge."""
 
     name = "door"
+    # approach towards -y (the door), fingers closing along world z, site y axis along world x
+    FRONT = R.from_matrix(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]]))
 
     def __init__(self, env):
         super().__init__(env)
@@ -325,11 +371,26 @@ class DoorExpert(Expert):
         hinge = np.array(d.xanchor[self.hinge_j])
         theta = float(d.qpos[self.env.hinge_qpos_addr])
         lever = float(d.qpos[self.env.handle_qpos_addr]) if self.latch_j is not None else 0.0
-        if self.phase <= 2:
-            yaw = self.yaw0 + wrap(np.pi / 2 - self.yaw0, np.pi)  # close along world y
-            self.mem["yaw"] = yaw
-            return self.pick(handle, yaw, 0.0, hover=0.07, close_steps=10, xy_tol=0.005, ki=0.15)
-        yaw = self.mem["yaw"]
+        front = self.FRONT
+        if self.phase == 0:  # in front of the handle, turned horizontal, open
+            self.count += 1
+            tgt = handle + np.array([0.0, 0.10, 0.0])
+            ok = np.linalg.norm(tgt - self.eef_pos()) < 0.01
+            ang = (front * self.eef_rot().inv()).magnitude()
+            if (ok and ang < 0.1) or self.count > 120:
+                self.next_phase()
+            return self.action(tgt, 0.0, -1.0, want=front)
+        if self.phase == 1:  # in, around the lever
+            self.count += 1
+            tgt = handle + np.array([0.0, 0.005, 0.0])
+            if np.linalg.norm(tgt - self.eef_pos()) < 0.008 or self.count > 60:
+                self.next_phase()
+            return self.action(tgt, 0.0, -1.0, want=front)
+        if self.phase == 2:  # close
+            self.count += 1
+            if self.count >= 10:
+                self.next_phase()
+            return self.action(handle + np.array([0.0, 0.005, 0.0]), 0.0, 1.0, want=front)
         if self.phase == 3:  # turn the lever down, following its arc about the latch pivot
             self.count += 1
             piv = np.array(d.xanchor[self.latch_j])
@@ -337,20 +398,24 @@ class DoorExpert(Expert):
                 g = self.eef_pos()
                 self.mem["r"] = float(np.hypot(g[0] - piv[0], g[2] - piv[2]))
                 self.mem["gy"] = g[1]
-            ang = min(lever + 0.35, 1.3)
+            ang = min(lever + 0.3, 1.5)
             r = self.mem["r"]
             tgt = np.array([piv[0] - r * np.cos(ang), self.mem["gy"], piv[2] - r * np.sin(ang)])
-            if lever > 1.1 or self.count > 50:
+            # the hand turns with the lever (about world y)
+            want = R.from_euler("y", -lever) * front
+            if lever > 1.35 or self.count > 50:
                 self.next_phase()
                 self.mem["p"] = self.eef_pos()
-            return self.action(tgt, yaw, 1.0)
-        # pull along the arc, a little ahead of the door
+                self.mem["lever"] = lever
+            return self.action(tgt, 0.0, 1.0, want=want)
+        # pull along the arc, a little ahead of the door, the hand turning with the door
         p = self.mem["p"]
         rel = p - hinge
-        ang = min(theta + 0.06, 0.45)
+        ang = min(theta + 0.15, 0.45)
         c, s_ = np.cos(ang), np.sin(ang)
         tgt = hinge + np.array([c * rel[0] - s_ * rel[1], s_ * rel[0] + c * rel[1], rel[2]])
-        return self.action(tgt, yaw + theta, 1.0)
+        want = R.from_euler("z", theta) * R.from_euler("y", -self.mem["lever"]) * front
+        return self.action(tgt, 0.0, 1.0, want=want)
 
 
 def make_expert(task: str, env) -> Expert:

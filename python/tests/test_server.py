@@ -44,7 +44,7 @@ def make(c, task="door-lock", cameras=("corner",), size=48, max_steps=500):
 def test_error_replies_keep_the_server_alive(server):
     for req, kind in [
         ({"op": "make", "suite": "metaworld", "task": "no-such-task"}, "unknown_task"),
-        ({"op": "make", "suite": "robosuite", "task": "Lift"}, "unknown_suite"),
+        ({"op": "make", "suite": "no-such-suite", "task": "Lift"}, "unknown_suite"),
         ({"op": "make", "suite": "metaworld", "task": "reach", "cameras": ["nope"]}, "unknown_camera"),
         ({"op": "make", "suite": "metaworld", "task": "reach", "max_steps": 501}, "bad_request"),
         ({"op": "frobnicate"}, "bad_request"),
