@@ -26,7 +26,6 @@ pub mod config;
 pub mod data;
 pub mod error;
 pub mod health;
-pub mod optim;
 pub mod plot;
 pub mod rng;
 pub mod run_dir;

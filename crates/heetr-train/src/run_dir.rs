@@ -5,8 +5,9 @@
 //! <out>/run.json                         {"kind": "pretrain" | "finetune"}
 //! <out>/metrics.jsonl                    one JSON object per line (see `metrics`)
 //! <out>/checkpoints/step-000250/         model.safetensors + config.json (heetr-core's format,
-//!                                        loadable by `heetr finetune --init`), optimizer.bpk,
-//!                                        state.json (step, parameter ids, best validation loss)
+//!                                        loadable by `heetr finetune --init`, param_ids.json),
+//!                                        optimizer.bpk + optimizer.json (heetr-core's AdamW
+//!                                        state), state.json (step, best validation loss)
 //! <out>/checkpoints/best/                the same, at the lowest validation loss
 //! <out>/loss.png                         loss curves, written at the end
 //! ```
@@ -28,8 +29,6 @@ pub const RUN: &str = "run.json";
 pub const METRICS: &str = "metrics.jsonl";
 /// Loss-curve image.
 pub const PLOT: &str = "loss.png";
-/// Optimizer state inside a checkpoint.
-pub const OPTIMIZER: &str = "optimizer.bpk";
 /// Trainer state inside a checkpoint.
 pub const STATE: &str = "state.json";
 
@@ -38,8 +37,6 @@ pub const STATE: &str = "state.json";
 pub struct TrainState {
     /// Optimizer steps taken.
     pub step: u64,
-    /// The model's parameter ids in visit order (optimizer state is keyed by them).
-    pub param_ids: Vec<u64>,
     /// Lowest validation loss so far and its step.
     pub best: Option<(f64, u64)>,
     /// Collapse monitor state.

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use heetr_core::{losses, Device, Heetr, ModelConfig};
+use heetr_core::{losses, Device, Heetr, ModelConfig, Optimizer};
 use heetr_data::sampler::{Loader, WindowSampler};
 use serde_json::{json, Map, Value};
 
@@ -18,7 +18,6 @@ use crate::config::Config;
 use crate::data::{self, Source};
 use crate::error::{Result, TrainError};
 use crate::health::{effective_rank, singular_values, CollapseMonitor};
-use crate::optim::{param_ids, restore_param_ids, TrainOptimizer};
 use crate::rng::{crop_seed, dropout_seed, Mixture};
 use crate::run_dir::{self, RunDir, TrainState};
 
@@ -318,10 +317,9 @@ impl Run {
         };
 
         // Model, optimizer, trainer state.
-        let mut opt = TrainOptimizer::new(t.optim());
+        let mut opt = Optimizer::new(t.optim());
         let mut state = TrainState {
             step: 0,
-            param_ids: Vec::new(),
             best: None,
             collapse: CollapseMonitor::default(),
         };
@@ -337,8 +335,18 @@ impl Run {
                         ),
                     });
                 }
-                let m = restore_param_ids(Heetr::load(ck, &dev)?, &state.param_ids)?;
-                opt = opt.load(&ck.join(run_dir::OPTIMIZER), *step as usize)?;
+                // heetr-core restores the parameter ids the AdamW moments are keyed by.
+                let m = Heetr::load(ck, &dev)?;
+                opt = Optimizer::load(ck)?;
+                if opt.steps() as u64 != *step {
+                    return Err(TrainError::RunDir {
+                        path: ck.clone(),
+                        msg: format!(
+                            "optimizer state is at step {}, the checkpoint at {step}",
+                            opt.steps()
+                        ),
+                    });
+                }
                 dir.truncate_metrics(*step)?;
                 obs.message(&format!("resuming after step {step} from {}", ck.display()));
                 m
@@ -443,9 +451,9 @@ impl Run {
             if !bad.is_empty() {
                 return Err(non_finite(step + 1, &src.name, &bad, last_ckpt.as_deref()));
             }
-            let (m, stats, applied) = opt.step(model, l.total);
+            let (m, stats) = opt.step(model, l.total);
             model = m;
-            if !applied {
+            if !stats.grad_norm.is_finite() {
                 return Err(non_finite(
                     step + 1,
                     &src.name,
@@ -516,7 +524,6 @@ impl Run {
             }
             if done % t.checkpoint_every as u64 == 0 || last {
                 state.step = done;
-                state.param_ids = param_ids(&model);
                 let dest = dir.step_dir(done);
                 dir.write_checkpoint(&dest, |tmp| save_checkpoint(tmp, &model, &opt, &state))?;
                 dir.prune(t.keep_last)?;
@@ -524,7 +531,6 @@ impl Run {
             }
             if improved {
                 state.step = done;
-                state.param_ids = param_ids(&model);
                 let best_dir = dir.best_dir();
                 dir.write_checkpoint(&best_dir, |tmp| save_checkpoint(tmp, &model, &opt, &state))?;
             }
@@ -564,19 +570,14 @@ fn non_finite(step: u64, ds: &str, what: &[String], last: Option<&Path>) -> Trai
         None => "no checkpoint was written yet".into(),
     };
     TrainError::NonFinite(format!(
-        "training diverged at step {step} on dataset `{ds}` ({}); the step was not applied and {keep}. Lower train.lr or train.grad_clip, then start again or --resume",
+        "training diverged at step {step} on dataset `{ds}` ({}); nothing after the last checkpoint was saved; {keep}. Lower train.lr or train.grad_clip, then start again or --resume",
         what.join(", ")
     ))
 }
 
-fn save_checkpoint(
-    dir: &Path,
-    model: &Heetr,
-    opt: &TrainOptimizer,
-    state: &TrainState,
-) -> Result<()> {
+fn save_checkpoint(dir: &Path, model: &Heetr, opt: &Optimizer, state: &TrainState) -> Result<()> {
     model.save(dir)?;
-    opt.save(&dir.join(run_dir::OPTIMIZER))?;
+    opt.save(dir)?;
     let p = dir.join(run_dir::STATE);
     std::fs::write(
         &p,
