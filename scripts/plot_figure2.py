@@ -27,7 +27,7 @@ def main():
     tasks = fig_data["tasks"]
     methods = fig_data["methods"]
     n = len(tasks)
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.0), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(1, n, figsize=(max(3.2 * n, 6.0), 3.4), squeeze=False, sharey=True)
     for ax, task in zip(axes[0], tasks):
         for k, (name, label) in enumerate(methods):
             pts = [p for p in fig_data["points"]
@@ -50,8 +50,8 @@ def main():
     axes[0][0].set_ylabel("success rate")
     axes[0][-1].legend(fontsize=8, loc="best")
     ns = sorted({p["n"] for p in fig_data["points"]})
-    fig.suptitle(f"Meta-World ML45 target tasks (mean +- std over seeds, n = {ns}; "
-                 f"{fig_data['eval_episodes']} eval episodes, {'/'.join(fig_data['checkpoint']) or 'final'} checkpoint)",
+    fig.suptitle(f"Meta-World ML45 target tasks: mean +- std over seeds (n = {ns})\n"
+                 f"{fig_data['eval_episodes']} eval episodes, {'/'.join(fig_data['checkpoint']) or 'final'} checkpoint",
                  fontsize=9)
     fig.tight_layout()
     d = os.path.dirname(os.path.abspath(a.out))

@@ -280,13 +280,27 @@ fn slurm_dry_run_writes_one_array_per_stage_with_dependencies() {
     }
 }
 
-/// The real runs: the tiny Figure 2 budget through the local launcher, and through a
-/// single-node Slurm when `scripts/setup_slurm.sh` started one. Opt in with HEETR_SWEEP_E2E=1
-/// (CI sets it); the script itself says SKIP, and why, for each part it cannot run.
+/// The real runs: the tiny Figure 2 budget through the local launcher, and through the
+/// single-node Slurm that `scripts/setup_slurm.sh` started (CI: `.ci/run` calls it first).
+/// Runs when that cluster is up or HEETR_SWEEP_E2E=1 (HEETR_SWEEP_E2E=0 skips); the script
+/// says SKIP, and why, for each part it cannot run, and stops the daemons by their PIDs.
 #[test]
 fn end_to_end_scripts() {
-    if std::env::var("HEETR_SWEEP_E2E").ok().as_deref() != Some("1") {
-        eprintln!("SKIPPED end_to_end_scripts: set HEETR_SWEEP_E2E=1 to run scripts/test_sweep.sh");
+    let slurm_env =
+        Path::new(&std::env::var("HEETR_SLURM_DIR").unwrap_or_else(|_| "/tmp/heetr-slurm".into()))
+            .join("env");
+    let e2e = std::env::var("HEETR_SWEEP_E2E").ok();
+    let run = match e2e.as_deref() {
+        Some("1") => true,
+        Some("0") => false,
+        _ => slurm_env.is_file(),
+    };
+    if !run {
+        eprintln!(
+            "SKIPPED end_to_end_scripts: no single-node Slurm ({} missing; scripts/setup_slurm.sh) \
+             and HEETR_SWEEP_E2E is not 1",
+            slurm_env.display()
+        );
         return;
     }
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
