@@ -26,6 +26,10 @@ pub struct EvalArgs {
     /// training seed: each is a group, and the report gives mean +- std over groups.
     #[arg(long, required_unless_present = "policy")]
     pub checkpoint: Vec<PathBuf>,
+    /// Training seeds: expands `{seed}` in each --checkpoint, e.g.
+    /// `--checkpoint 'runs/ft-s{seed}' --seeds 0,1,2` evaluates three runs as three groups.
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Vec<u64>,
     /// Score the scripted expert instead (an upper bound, and a check of the env).
     #[arg(long, conflicts_with = "checkpoint")]
     pub policy: Option<PolicyArg>,
@@ -87,7 +91,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let groups = if args.policy.is_some() {
         vec![("expert".to_string(), PolicySpec::Expert)]
     } else {
-        checkpoint_groups(&args.checkpoint, args.best)?
+        checkpoint_groups(&expand_seeds(&args.checkpoint, &args.seeds)?, args.best)?
     };
     let python = heetr_env::python::discover(args.python.as_deref())?;
     let server = heetr_env::ServerConfig::new(python);
@@ -173,4 +177,27 @@ pub fn run(args: EvalArgs) -> Result<()> {
             report.groups.iter().map(|g| g.episodes_run).sum::<usize>());
     }
     Ok(())
+}
+
+/// `{seed}` in a checkpoint path, once per `--seeds` value.
+fn expand_seeds(paths: &[PathBuf], seeds: &[u64]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in paths {
+        let s = p.to_string_lossy();
+        match (s.contains("{seed}"), seeds.is_empty()) {
+            (true, true) => {
+                bail!("--checkpoint {s} contains {{seed}}: give --seeds, e.g. --seeds 0,1,2")
+            }
+            (true, false) => out.extend(
+                seeds
+                    .iter()
+                    .map(|k| PathBuf::from(s.replace("{seed}", &k.to_string()))),
+            ),
+            (false, false) => bail!(
+                "--seeds needs `{{seed}}` in --checkpoint (e.g. 'runs/ft-s{{seed}}'); {s} has none"
+            ),
+            (false, true) => out.push(p.clone()),
+        }
+    }
+    Ok(out)
 }

@@ -110,13 +110,18 @@ fn expert_reaches_its_known_success_on_door_unlock() {
 fn tiny_checkpoint_runs_two_short_episodes_and_reports() {
     let Some(py) = venv_python() else { return };
     let d = tempfile::tempdir().unwrap();
-    let ckpt = tiny_checkpoint(d.path(), &["corner"], 4);
+    for seed in 0..2 {
+        tiny_checkpoint(&d.path().join(format!("run-s{seed}")), &["corner"], 4);
+    }
+    let pattern = d.path().join("run-s{seed}").join("ckpt");
     let out = d.path().join("eval");
     let o = heetr(
         &[
             "eval",
             "--checkpoint",
-            ckpt.to_str().unwrap(),
+            pattern.to_str().unwrap(),
+            "--seeds",
+            "0,1",
             "--task",
             "door-lock",
             "--episodes",
@@ -131,6 +136,12 @@ fn tiny_checkpoint_runs_two_short_episodes_and_reports() {
     assert!(o.status.success(), "{}", text(&o));
     let r = results(&out);
     assert_eq!(r["goal"], "expert");
+    assert_eq!(
+        r["groups"].as_array().unwrap().len(),
+        2,
+        "one group per training seed"
+    );
+    assert_eq!(r["over_groups"]["n"], 2);
     let g = &r["groups"][0];
     assert_eq!(g["checkpoint_label"], "final");
     assert_eq!(g["config_hash"].as_str().unwrap().len(), 64);

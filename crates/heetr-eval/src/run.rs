@@ -585,6 +585,16 @@ pub fn checkpoint_groups(paths: &[PathBuf], best: bool) -> Result<Vec<(String, P
             .unwrap_or_else(|| p.display().to_string());
         groups.push((name, PolicySpec::Checkpoint(Box::new(c))));
     }
+    // Names label table rows and video files: when file names repeat (runs/s0/ckpt,
+    // runs/s1/ckpt), use the whole paths.
+    let mut names: Vec<&String> = groups.iter().map(|(n, _)| n).collect();
+    names.sort();
+    names.dedup();
+    if names.len() < groups.len() {
+        for ((name, _), p) in groups.iter_mut().zip(paths) {
+            *name = p.display().to_string();
+        }
+    }
     Ok(groups)
 }
 
