@@ -398,12 +398,12 @@ class DoorExpert(Expert):
                 g = self.eef_pos()
                 self.mem["r"] = float(np.hypot(g[0] - piv[0], g[2] - piv[2]))
                 self.mem["gy"] = g[1]
-            ang = min(lever + 0.3, 1.5)
+            ang = min(lever + 0.45, 1.5)
             r = self.mem["r"]
             tgt = np.array([piv[0] - r * np.cos(ang), self.mem["gy"], piv[2] - r * np.sin(ang)])
             # the hand turns with the lever (about world y)
             want = R.from_euler("y", -lever) * front
-            if lever > 1.35 or self.count > 50:
+            if lever > 1.35 or self.count > 90:
                 self.next_phase()
                 self.mem["p"] = self.eef_pos()
                 self.mem["lever"] = lever

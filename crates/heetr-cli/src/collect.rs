@@ -1,8 +1,10 @@
-//! `heetr collect metaworld`: roll the scripted experts out through the env server and write one
-//! MCAP episode per rollout.
+//! `heetr collect metaworld|robosuite`: roll the scripted experts out through the env server and
+//! write one MCAP episode per rollout. Both suites share everything below the argument parsing
+//! (one `Suite` value selects the env-server suite and its metadata).
 //!
 //! Determinism: episode `i` of a task is variation `i` of the chosen split (a frozen Meta-World
-//! `rand_vec`, see docs/ENV_PROTOCOL.md) with action noise from a ChaCha stream seeded by
+//! `rand_vec`, or a seeded robosuite reset; see docs/ENV_PROTOCOL.md) with action noise from a
+//! ChaCha stream seeded by
 //! (`--seed`, task, i). The set of episodes a command makes does not depend on `--workers`: with
 //! `--only-successful` the kept episodes are the first N successful attempts in index order.
 //!
@@ -28,11 +30,87 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 const METAWORLD_HORIZON: u32 = 500;
+/// Longest robosuite episode `heetr collect robosuite` accepts (the default is PLEX's 700).
+const ROBOSUITE_MAX_STEPS: u32 = 10_000;
 
 #[derive(Subcommand)]
 pub enum CollectCmd {
     /// Meta-World v3 tasks with the scripted experts (goal injected), one MCAP file per episode.
     Metaworld(MetaworldArgs),
+    /// robosuite 1.5.2 tasks (Panda, OSC_POSE) with the scripted experts, one MCAP file per episode.
+    Robosuite(RobosuiteArgs),
+}
+
+/// The env-server suite an episode comes from, and what that implies for its metadata.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Suite {
+    Metaworld,
+    Robosuite,
+}
+
+impl Suite {
+    fn name(self) -> &'static str {
+        match self {
+            Suite::Metaworld => "metaworld",
+            Suite::Robosuite => "robosuite",
+        }
+    }
+
+    fn default_control_hz(self) -> f64 {
+        match self {
+            Suite::Metaworld => 80.0,
+            Suite::Robosuite => 20.0,
+        }
+    }
+
+    fn proprio_names(self) -> &'static [&'static str] {
+        match self {
+            Suite::Metaworld => &[
+                "hand_x",
+                "hand_y",
+                "hand_z",
+                "gripper_open",
+                "prev_hand_x",
+                "prev_hand_y",
+                "prev_hand_z",
+                "prev_gripper_open",
+            ],
+            Suite::Robosuite => &[
+                "eef_x",
+                "eef_y",
+                "eef_z",
+                "eef_qx",
+                "eef_qy",
+                "eef_qz",
+                "eef_qw",
+                "gripper_q0",
+                "gripper_q1",
+            ],
+        }
+    }
+
+    fn action_names(self) -> &'static [&'static str] {
+        match self {
+            Suite::Metaworld => &["dx", "dy", "dz", "gripper"],
+            Suite::Robosuite => &["dx", "dy", "dz", "dax", "day", "daz", "gripper"],
+        }
+    }
+
+    fn expert(self) -> &'static str {
+        match self {
+            Suite::Metaworld => "metaworld.policies, goal injected",
+            Suite::Robosuite => "heetr_env.robosuite_experts (phase machines on sim state)",
+        }
+    }
+
+    fn camera_role(self, name: &str) -> CameraRole {
+        match (self, name) {
+            (Suite::Metaworld, "corner") | (Suite::Robosuite, "agentview") => CameraRole::Primary,
+            (Suite::Metaworld, "gripperPOV" | "behindGripper")
+            | (Suite::Robosuite, "robot0_eye_in_hand") => CameraRole::Wrist,
+            _ => CameraRole::Other,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -105,9 +183,65 @@ pub struct MetaworldArgs {
     pub python: Option<PathBuf>,
 }
 
+#[derive(Args, Debug, Clone)]
+pub struct RobosuiteArgs {
+    /// Tasks, comma separated: Lift, Stack, Door, PickPlaceCan, PickPlaceMilk, PickPlaceBread,
+    /// PickPlaceCereal, NutAssemblySquare, NutAssemblyRound (case-insensitive).
+    #[arg(long, value_delimiter = ',', required_unless_present = "benchmark")]
+    pub tasks: Vec<String>,
+    /// All tasks of a benchmark: `paper` (the 9 tasks above) or `all`.
+    #[arg(long)]
+    pub benchmark: Option<String>,
+    /// Episodes per task (kept episodes: successes only with --only-successful).
+    #[arg(long, default_value_t = 10)]
+    pub episodes: u32,
+    /// Recorded modalities, comma separated: video, proprio, action.
+    #[arg(long, default_value = "video,proprio,action")]
+    pub modalities: String,
+    /// Gaussian action noise, std = NOISE x action range, clipped to the action box.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
+    /// Cameras, comma separated (agentview, robot0_eye_in_hand, frontview, birdview, sideview).
+    #[arg(
+        long,
+        alias = "cameras",
+        value_delimiter = ',',
+        default_value = "agentview"
+    )]
+    pub camera: Vec<String>,
+    /// Square image size in pixels.
+    #[arg(long, default_value_t = 84)]
+    pub resolution: u32,
+    /// Seed of the action noise (and recorded in every episode).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Env servers running in parallel.
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
+    /// Output dataset directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Keep only successful episodes; failures do not count against --episodes.
+    #[arg(long)]
+    pub only_successful: bool,
+    /// Stop an episode once success has held for this many consecutive steps.
+    #[arg(long, default_value_t = 10)]
+    pub success_hold: u32,
+    /// Stop an episode after this many actions (PLEX caps robosuite episodes at 700).
+    #[arg(long, default_value_t = 700)]
+    pub max_steps: u32,
+    /// Variation split. Collection uses `train`; `test` variations are held out for evaluation.
+    #[arg(long, value_enum, default_value_t = SplitArg::Train)]
+    pub split: SplitArg,
+    /// Python interpreter of the env server (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+}
+
 pub fn run(cmd: CollectCmd) -> Result<()> {
     match cmd {
         CollectCmd::Metaworld(args) => metaworld(args),
+        CollectCmd::Robosuite(args) => robosuite(args),
     }
 }
 
@@ -123,6 +257,7 @@ struct Plan {
 
 #[derive(Debug, Clone)]
 struct Settings {
+    suite: Suite,
     cameras: Vec<String>,
     resolution: u32,
     noise: f64,
@@ -149,22 +284,85 @@ fn parse_modalities(s: &str) -> Result<Vec<Modality>> {
     Ok(out)
 }
 
-fn metaworld(args: MetaworldArgs) -> Result<()> {
-    if args.max_steps == 0 || args.max_steps > METAWORLD_HORIZON {
+/// The flags both suites share, checked the same way.
+struct Common<'a> {
+    suite: Suite,
+    max_steps: u32,
+    resolution: u32,
+    noise: f64,
+    workers: usize,
+    camera: &'a [String],
+    default_camera: &'a str,
+    seed: u64,
+    split: SplitArg,
+    only_successful: bool,
+    success_hold: u32,
+    out: &'a Path,
+}
+
+fn settings(c: Common<'_>) -> Result<Settings> {
+    let horizon = match c.suite {
+        Suite::Metaworld => METAWORLD_HORIZON,
+        Suite::Robosuite => ROBOSUITE_MAX_STEPS,
+    };
+    if c.max_steps == 0 || c.max_steps > horizon {
         bail!(
-            "--max-steps {} is out of range: Meta-World episodes have 1..=500 steps",
-            args.max_steps
+            "--max-steps {} is out of range: {} episodes have 1..={horizon} steps",
+            c.max_steps,
+            match c.suite {
+                Suite::Metaworld => "Meta-World",
+                Suite::Robosuite => "robosuite",
+            }
         );
     }
-    if args.resolution == 0 || args.resolution > 480 {
-        bail!("--resolution {} is out of range 1..=480", args.resolution);
+    if c.resolution == 0 || c.resolution > 480 {
+        bail!("--resolution {} is out of range 1..=480", c.resolution);
     }
-    if !(args.noise.is_finite() && args.noise >= 0.0) {
-        bail!("--noise {} must be a non-negative number", args.noise);
+    if !(c.noise.is_finite() && c.noise >= 0.0) {
+        bail!("--noise {} must be a non-negative number", c.noise);
     }
-    if args.workers == 0 {
+    if c.workers == 0 {
         bail!("--workers must be at least 1");
     }
+    let cameras: Vec<String> = c
+        .camera
+        .iter()
+        .map(|c| c.trim().to_string())
+        .filter(|c| !c.is_empty())
+        .collect();
+    if cameras.is_empty() {
+        bail!(
+            "--camera is empty; name at least one camera, e.g. {}",
+            c.default_camera
+        );
+    }
+    // Fail on an unusable output directory before starting any server.
+    ensure_writable(c.out)?;
+    Ok(Settings {
+        suite: c.suite,
+        cameras,
+        resolution: c.resolution,
+        noise: c.noise,
+        seed: c.seed,
+        split: match c.split {
+            SplitArg::Train => Split::Train,
+            SplitArg::Test => Split::Test,
+        },
+        only_successful: c.only_successful,
+        success_hold: c.success_hold.max(1),
+        max_steps: c.max_steps,
+    })
+}
+
+fn first_server(python: Option<&Path>) -> Result<(ServerConfig, EnvClient)> {
+    let python = heetr_env::python::discover(python)?;
+    let mut cfg = ServerConfig::new(python);
+    cfg.probe_gl = true;
+    let first = EnvClient::spawn(&cfg).context("starting the env server")?;
+    Ok((cfg, first))
+}
+
+fn metaworld(args: MetaworldArgs) -> Result<()> {
     if args.preset.is_none() && args.tasks.is_empty() && args.benchmark.is_none() {
         bail!("name the tasks: --tasks door-lock,door-unlock, --benchmark ml45-train|ml45-test, or --preset figure2");
     }
@@ -172,35 +370,21 @@ fn metaworld(args: MetaworldArgs) -> Result<()> {
         bail!("--episodes must be at least 1");
     }
     let modalities = parse_modalities(&args.modalities)?;
-    let cameras: Vec<String> = args
-        .camera
-        .iter()
-        .map(|c| c.trim().to_string())
-        .filter(|c| !c.is_empty())
-        .collect();
-    if cameras.is_empty() {
-        bail!("--camera is empty; name at least one camera, e.g. corner");
-    }
-    let settings = Settings {
-        cameras,
+    let settings = settings(Common {
+        suite: Suite::Metaworld,
+        max_steps: args.max_steps,
         resolution: args.resolution,
         noise: args.noise,
+        workers: args.workers,
+        camera: &args.camera,
+        default_camera: "corner",
         seed: args.seed,
-        split: match args.split {
-            SplitArg::Train => Split::Train,
-            SplitArg::Test => Split::Test,
-        },
+        split: args.split,
         only_successful: args.only_successful || args.preset.is_some(),
-        success_hold: args.success_hold.max(1),
-        max_steps: args.max_steps,
-    };
-    // Fail on an unusable output directory before starting any server.
-    ensure_writable(&args.out)?;
-
-    let python = heetr_env::python::discover(args.python.as_deref())?;
-    let mut cfg = ServerConfig::new(python);
-    cfg.probe_gl = true;
-    let mut first = EnvClient::spawn(&cfg).context("starting the env server")?;
+        success_hold: args.success_hold,
+        out: &args.out,
+    })?;
+    let (cfg, mut first) = first_server(args.python.as_deref())?;
     let benchmarks = first.tasks("metaworld")?.benchmarks;
     let all = benchmarks.get("all").cloned().unwrap_or_default();
     let resolve = |t: &str| -> Result<String> {
@@ -274,21 +458,111 @@ fn metaworld(args: MetaworldArgs) -> Result<()> {
             }]
         }
     };
+    execute(cfg, first, args.workers, &plans, &settings)
+}
+
+fn robosuite(args: RobosuiteArgs) -> Result<()> {
+    if args.tasks.is_empty() && args.benchmark.is_none() {
+        bail!("name the tasks: --tasks Lift,Stack,... or --benchmark paper");
+    }
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let modalities = parse_modalities(&args.modalities)?;
+    let settings = settings(Common {
+        suite: Suite::Robosuite,
+        max_steps: args.max_steps,
+        resolution: args.resolution,
+        noise: args.noise,
+        workers: args.workers,
+        camera: &args.camera,
+        default_camera: "agentview",
+        seed: args.seed,
+        split: args.split,
+        only_successful: args.only_successful,
+        success_hold: args.success_hold,
+        out: &args.out,
+    })?;
+    let (cfg, mut first) = first_server(args.python.as_deref())?;
+    let benchmarks = first.tasks("robosuite")?.benchmarks;
+    let all = benchmarks.get("all").cloned().unwrap_or_default();
+    let mut tasks: Vec<String> = Vec::new();
+    if let Some(b) = &args.benchmark {
+        tasks = benchmarks.get(b).cloned().ok_or_else(|| {
+            anyhow!(
+                "unknown benchmark `{b}`; use one of {}",
+                benchmarks.keys().cloned().collect::<Vec<_>>().join(", ")
+            )
+        })?;
+    }
+    for t in &args.tasks {
+        let t = t.trim();
+        let Some(name) = all.iter().find(|k| k.eq_ignore_ascii_case(t)) else {
+            bail!(
+                "unknown robosuite task `{t}`; known tasks: {}",
+                all.join(", ")
+            );
+        };
+        if !tasks.contains(name) {
+            tasks.push(name.clone());
+        }
+    }
+    // A camera the suite lacks is a user error: ask the server once, before any rollout.
+    if let Some(task) = tasks.first() {
+        let probe = MakeSpec {
+            suite: "robosuite".into(),
+            task: task.clone(),
+            cameras: if modalities.contains(&Modality::Video) {
+                settings.cameras.clone()
+            } else {
+                Vec::new()
+            },
+            height: settings.resolution,
+            width: settings.resolution,
+            max_steps: settings.max_steps,
+            options: Default::default(),
+        };
+        if let Err(e) = first.make(&probe) {
+            return Err(anyhow!(e).context(format!(
+                "checking --camera {} on robosuite task {task}",
+                probe.cameras.join(",")
+            )));
+        }
+    }
+    let plans = vec![Plan {
+        dir: args.out.clone(),
+        name: dataset_name(&args.out),
+        tasks,
+        episodes: args.episodes,
+        modalities,
+    }];
+    execute(cfg, first, args.workers, &plans, &settings)
+}
+
+/// Start the other servers, roll everything out, index the datasets.
+fn execute(
+    cfg: ServerConfig,
+    first: EnvClient,
+    workers: usize,
+    plans: &[Plan],
+    settings: &Settings,
+) -> Result<()> {
+    let plans = plans.to_vec();
     for p in &plans {
         ensure_writable(&p.dir)?;
     }
 
     // The other K-1 servers, started in parallel.
     let mut clients = vec![first];
-    if args.workers > 1 {
+    if workers > 1 {
         clients.extend(
-            EnvPool::spawn(&cfg, args.workers - 1)
+            EnvPool::spawn(&cfg, workers - 1)
                 .context("starting the env servers")?
                 .into_clients(),
         );
     }
     let started = Instant::now();
-    let summary = collect(clients, &plans, &settings)?;
+    let summary = collect(clients, &plans, settings)?;
     summary.print(&plans, started.elapsed().as_secs_f64());
     if let Some(err) = summary.error {
         return Err(err);
@@ -376,14 +650,6 @@ fn episode_seed(seed: u64, task: &str, attempt: u64) -> u64 {
     mix(mix(seed) ^ h ^ mix(attempt.wrapping_add(0x4845_4554)))
 }
 
-fn camera_role(name: &str) -> CameraRole {
-    match name {
-        "corner" => CameraRole::Primary,
-        "gripperPOV" | "behindGripper" => CameraRole::Wrist,
-        _ => CameraRole::Other,
-    }
-}
-
 fn episode_file(plan: &Plan, task: &str, split: Split, attempt: u64) -> PathBuf {
     plan.dir
         .join(format!("{task}_{}_{attempt:05}.mcap", split.as_str()))
@@ -409,7 +675,7 @@ fn expected_info(
             .iter()
             .map(|c| CameraSpec {
                 name: c.clone(),
-                role: camera_role(c),
+                role: s.suite.camera_role(c),
                 height: s.resolution,
                 width: s.resolution,
             })
@@ -422,25 +688,14 @@ fn expected_info(
             .cloned()
             .unwrap_or_else(|| fallback.iter().map(|s| s.to_string()).collect()),
     };
-    let proprio = plan.modalities.contains(&Modality::Proprio).then(|| {
-        names(
-            env.map(|e| &e.proprio_names),
-            &[
-                "hand_x",
-                "hand_y",
-                "hand_z",
-                "gripper_open",
-                "prev_hand_x",
-                "prev_hand_y",
-                "prev_hand_z",
-                "prev_gripper_open",
-            ],
-        )
-    });
+    let proprio = plan
+        .modalities
+        .contains(&Modality::Proprio)
+        .then(|| names(env.map(|e| &e.proprio_names), s.suite.proprio_names()));
     let action = plan
         .modalities
         .contains(&Modality::Action)
-        .then(|| names(env.map(|e| &e.action_names), &["dx", "dy", "dz", "gripper"]));
+        .then(|| names(env.map(|e| &e.action_names), s.suite.action_names()));
     let mut extra = BTreeMap::new();
     extra.insert("split".into(), s.split.as_str().into());
     extra.insert("variation_index".into(), attempt.to_string());
@@ -449,14 +704,16 @@ fn expected_info(
     extra.insert("max_steps".into(), s.max_steps.to_string());
     extra.insert("only_successful".into(), s.only_successful.to_string());
     extra.insert("image_convention".into(), "upright".into());
-    extra.insert("expert".into(), "metaworld.policies, goal injected".into());
+    extra.insert("expert".into(), s.suite.expert().into());
     EpisodeInfo {
         episode_id: format!("{task}_{}_{attempt:05}", s.split.as_str()),
         dataset: plan.name.clone(),
-        source: "metaworld".into(),
+        source: s.suite.name().into(),
         task: task.to_string(),
         variation: Some(attempt),
-        control_hz: env.map(|e| e.control_hz).unwrap_or(80.0),
+        control_hz: env
+            .map(|e| e.control_hz)
+            .unwrap_or(s.suite.default_control_hz()),
         cameras,
         proprio,
         action,
@@ -477,7 +734,8 @@ fn matches(existing: &EpisodeInfo, want: &EpisodeInfo) -> std::result::Result<()
     let mut b = want.clone();
     a.versions.clear();
     b.versions.clear();
-    for k in ["rand_vec", "benchmark_seed"] {
+    // details the server reports per variation (outputs, not settings)
+    for k in ["rand_vec", "benchmark_seed", "seed_scheme", "split_key"] {
         a.extra.remove(k);
         b.extra.remove(k);
     }
@@ -904,7 +1162,7 @@ fn run_episode(
     let needs_make = !matches!(current, Some((t, v, _)) if t == task && *v == video);
     if needs_make {
         let spec = MakeSpec {
-            suite: "metaworld".into(),
+            suite: s.suite.name().into(),
             task: task.to_string(),
             cameras: if video { s.cameras.clone() } else { Vec::new() },
             height: s.resolution,

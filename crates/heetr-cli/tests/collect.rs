@@ -343,3 +343,126 @@ fn bad_input_is_a_clear_error() {
         );
     }
 }
+
+/// The venv's python, if robosuite imports in it.
+fn robosuite_python() -> Option<PathBuf> {
+    let py = venv_python()?;
+    let ok = Command::new(&py)
+        .args(["-c", "import robosuite"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok {
+        eprintln!("skipping: robosuite does not import in the venv (run scripts/setup_python.sh)");
+        return None;
+    }
+    Some(py)
+}
+
+#[test]
+fn robosuite_lift_episode_validates_and_resumes() {
+    if robosuite_python().is_none() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("lift");
+    let out_s = out.to_str().unwrap();
+    let args = [
+        "collect",
+        "robosuite",
+        "--tasks",
+        "lift",
+        "--episodes",
+        "1",
+        "--cameras",
+        "agentview,robot0_eye_in_hand",
+        "--resolution",
+        "32",
+        "--max-steps",
+        "80",
+        "--out",
+        out_s,
+    ];
+    let stdout = ok(&heetr(&args));
+    assert!(stdout.contains("success 1/1"), "{stdout}");
+    let files = episodes(&out);
+    assert_eq!(files.len(), 1, "{files:?}");
+    let r = EpisodeReader::open(&files[0]).unwrap();
+    let meta = r.meta();
+    assert_eq!(meta.info.source, "robosuite");
+    assert_eq!(meta.info.task, "Lift");
+    assert_eq!(meta.info.control_hz, 20.0);
+    assert_eq!(meta.info.cameras.len(), 2);
+    assert_eq!(meta.info.cameras[0].height, 32);
+    assert_eq!(meta.info.proprio.as_ref().unwrap().dim(), 9);
+    assert_eq!(meta.info.action.as_ref().unwrap().dim(), 7);
+    assert_eq!(
+        meta.info.extra.get("split").map(String::as_str),
+        Some("train")
+    );
+    assert!(meta.success, "the Lift expert succeeds within 80 steps");
+    assert!(meta.first_success_step.is_some());
+    let v = heetr(&["data", "validate", out_s]);
+    assert!(
+        v.status.success(),
+        "validate failed: {}{}",
+        String::from_utf8_lossy(&v.stdout),
+        String::from_utf8_lossy(&v.stderr)
+    );
+    // a rerun finds the episode and rolls nothing out
+    let again = ok(&heetr(&args));
+    assert!(again.contains("1 already there"), "{again}");
+    assert!(again.contains("rolled out 0 steps"), "{again}");
+}
+
+#[test]
+fn robosuite_bad_input_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("x");
+    let out_s = out.to_str().unwrap();
+    fails(
+        &heetr(&[
+            "collect",
+            "robosuite",
+            "--tasks",
+            "Lift",
+            "--max-steps",
+            "0",
+            "--out",
+            out_s,
+        ]),
+        "--max-steps",
+    );
+    if robosuite_python().is_none() {
+        return;
+    }
+    fails(
+        &heetr(&[
+            "collect",
+            "robosuite",
+            "--tasks",
+            "Lfit",
+            "--episodes",
+            "1",
+            "--out",
+            out_s,
+        ]),
+        "unknown robosuite task `Lfit`; known tasks: Lift, Stack, Door",
+    );
+    fails(
+        &heetr(&[
+            "collect",
+            "robosuite",
+            "--tasks",
+            "Lift",
+            "--episodes",
+            "1",
+            "--cameras",
+            "agentview,corner",
+            "--out",
+            out_s,
+        ]),
+        "robosuite has no camera 'corner'",
+    );
+    assert!(episodes(&out).is_empty());
+}
