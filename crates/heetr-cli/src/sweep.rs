@@ -161,7 +161,7 @@ fn run_sweep(a: RunArgs) -> Result<()> {
                 sbatch: std::env::var_os("HEETR_SBATCH").map(PathBuf::from),
                 dry_run: a.dry_run,
             };
-            let subs = slurm::submit(
+            let report = slurm::submit(
                 &jobs,
                 &selected,
                 &spec.out,
@@ -169,7 +169,11 @@ fn run_sweep(a: RunArgs) -> Result<()> {
                 &heetr,
                 &opts,
             )?;
-            if subs.is_empty() {
+            for (id, t) in &report.already_queued {
+                println!("left alone: {id} is still queued or running as slurm task {t}");
+            }
+            let subs = report.arrays;
+            if subs.is_empty() && report.already_queued.is_empty() {
                 println!(
                     "nothing to submit: all {} selected job(s) are done",
                     selected.len()
@@ -250,7 +254,12 @@ fn status(spec_path: &Path) -> Result<()> {
             }
             JobState::Pending => {
                 pending += 1;
-                ("pending", String::new())
+                (
+                    "pending",
+                    slurm::submitted_as(j)
+                        .map(|t| format!("  submitted as slurm task {t}"))
+                        .unwrap_or_default(),
+                )
             }
         };
         println!("{:>5}  {state:<8}  {}{extra}", j.index, j.id);

@@ -311,3 +311,78 @@ fn end_to_end_scripts() {
         .unwrap();
     assert!(st.success(), "scripts/test_sweep.sh failed");
 }
+
+#[test]
+fn slurm_submit_records_task_ids_and_never_submits_a_queued_job_twice() {
+    let s = Sweep::new();
+    let spec = spec_arg(&s);
+    let d = s.dir.path();
+    let write_exe = |name: &str, body: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, format!("#!/bin/bash\n{body}\n")).unwrap();
+        Command::new("chmod").arg("+x").arg(&p).status().unwrap();
+        p
+    };
+    let sbatch = write_exe(
+        "sbatch",
+        "echo \"$@\" >> \"$(dirname \"$0\")/sbatch-calls\"; echo 42",
+    );
+    let queue = d.join("queue");
+    let squeue = write_exe("squeue", &format!("cat {}", queue.display()));
+    let run = |only: Option<&str>| {
+        let mut c = Command::new(heetr());
+        c.args(["sweep", "run", &spec, "--launcher", "slurm"]);
+        if let Some(o) = only {
+            c.args(["--only", o]);
+        }
+        let o = c
+            .env("HEETR_SBATCH", &sbatch)
+            .env("HEETR_SQUEUE", &squeue)
+            .current_dir(d)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    std::fs::write(&queue, "").unwrap();
+    let out = run(None);
+    assert!(out.contains("submitted pretrain: array 0 (job 42"), "{out}");
+    assert!(
+        out.contains("submitted cells-heetr: array 3-4,7-8, afterok:42_0"),
+        "{out}"
+    );
+    let calls = || {
+        std::fs::read_to_string(d.join("sbatch-calls"))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    assert_eq!(calls(), 3);
+    // Everything still queued: nothing is submitted again.
+    std::fs::write(
+        &queue,
+        (0..9).map(|i| format!("42_{i}\n")).collect::<String>(),
+    )
+    .unwrap();
+    let out = run(None);
+    assert!(
+        out.contains(
+            "left alone: heetr.box-close-v3.d5.s1 is still queued or running as slurm task 42_8"
+        ),
+        "{out}"
+    );
+    assert_eq!(calls(), 3);
+    let (_, st) = s.heetr(&["sweep", "status", &spec], None);
+    assert!(
+        st.contains("pending   scratch.door-lock-v3.d5.s0  submitted as slurm task 42_1"),
+        "{st}"
+    );
+    // Task 1 left the queue without results (cancelled): only it is resubmitted.
+    std::fs::write(&queue, "42_0\n").unwrap();
+    let out = run(Some("scratch.door-lock-v3.d5.s0"));
+    assert!(
+        out.contains("submitted cells-scratch: array 1 (job 42"),
+        "{out}"
+    );
+    assert_eq!(calls(), 4);
+}

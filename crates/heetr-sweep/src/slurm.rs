@@ -129,7 +129,44 @@ fn script(
     s
 }
 
-/// Submits the selected, not yet done jobs. `spec` and `heetr` must be absolute paths.
+/// What [`submit`] did.
+#[derive(Debug, Clone, Default)]
+pub struct SubmitReport {
+    pub arrays: Vec<Submitted>,
+    /// Jobs left alone because the array task an earlier submit made for them is still queued or
+    /// running (`squeue`): submitting twice would run one cell twice at once.
+    pub already_queued: Vec<(String, String)>,
+}
+
+/// The Slurm task id (`<array>_<index>`) recorded when a job was submitted.
+pub fn submitted_as(job: &Job) -> Option<String> {
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(job.dir.join("submitted.json")).ok()?).ok()?;
+    v["slurm"].as_str().map(String::from)
+}
+
+/// Array tasks in the queue, as `<array>_<index>` (pending ranges expanded by `squeue -r`).
+fn queued_tasks() -> Result<std::collections::BTreeSet<String>> {
+    let prog = std::env::var_os("HEETR_SQUEUE").unwrap_or_else(|| "squeue".into());
+    let o = Command::new(&prog)
+        .args(["-h", "-r", "-o", "%i"])
+        .output()
+        .map_err(|e| SweepError::Launch(format!("could not run squeue: {e}")))?;
+    if !o.status.success() {
+        return Err(SweepError::Launch(format!(
+            "squeue failed: {}",
+            String::from_utf8_lossy(&o.stderr).trim()
+        )));
+    }
+    Ok(String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| l.trim().to_string())
+        .filter(|l| !l.is_empty())
+        .collect())
+}
+
+/// Submits the selected, not yet done jobs that are not queued already. `spec` and `heetr`
+/// must be absolute paths.
 pub fn submit(
     jobs: &[Job],
     selected: &[usize],
@@ -137,7 +174,7 @@ pub fn submit(
     spec: &Path,
     heetr: &Path,
     opts: &SlurmOptions,
-) -> Result<Vec<Submitted>> {
+) -> Result<SubmitReport> {
     let workdir = std::env::current_dir().map_err(SweepError::io(Path::new(".")))?;
     let abs = |p: &Path| {
         if p.is_absolute() {
@@ -149,10 +186,23 @@ pub fn submit(
     let logs = abs(&out.join("logs"));
     let dir = abs(&out.join("slurm"));
     std::fs::create_dir_all(&logs).map_err(SweepError::io(&logs))?;
+    let queued = if opts.dry_run {
+        Default::default()
+    } else {
+        queued_tasks()?
+    };
+    let mut already_queued = Vec::new();
     let todo: Vec<usize> = selected
         .iter()
         .copied()
         .filter(|&i| !jobs[i].results().is_file())
+        .filter(|&i| match submitted_as(&jobs[i]) {
+            Some(t) if queued.contains(&t) => {
+                already_queued.push((jobs[i].id.clone(), t));
+                false
+            }
+            _ => true,
+        })
         .collect();
     let mut submitted: Vec<Submitted> = Vec::new();
     let stamp = std::time::SystemTime::now()
@@ -205,6 +255,16 @@ pub fn submit(
             }
             Some(id)
         };
+        if let Some(j) = &job_id {
+            for &i in &idx {
+                write_atomic(
+                    &jobs[i].dir.join("submitted.json"),
+                    serde_json::json!({ "slurm": format!("{j}_{i}") })
+                        .to_string()
+                        .as_bytes(),
+                )?;
+            }
+        }
         submitted.push(Submitted {
             stage,
             script: path,
@@ -261,7 +321,10 @@ pub fn submit(
             &serde_json::to_vec_pretty(&submitted).expect("serializable"),
         )?;
     }
-    Ok(submitted)
+    Ok(SubmitReport {
+        arrays: submitted,
+        already_queued,
+    })
 }
 
 #[cfg(test)]
