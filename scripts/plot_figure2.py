@@ -48,7 +48,8 @@ def main():
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("success rate")
-    axes[0][-1].legend(fontsize=8, loc="best")
+    if axes[0][-1].get_legend_handles_labels()[0]:
+        axes[0][-1].legend(fontsize=8, loc="best")
     ns = sorted({p["n"] for p in fig_data["points"]})
     fig.suptitle(f"Meta-World ML45 target tasks: mean +- std over seeds (n = {ns})\n"
                  f"{fig_data['eval_episodes']} eval episodes, {'/'.join(fig_data['checkpoint']) or 'final'} checkpoint",

@@ -224,7 +224,8 @@ fn status(spec_path: &Path) -> Result<()> {
     let spec = Spec::load(spec_path)?;
     let jobs = spec.expand()?;
     let (mut done, mut failed, mut started, mut pending) = (0, 0, 0, 0);
-    println!("{:>5}  {:<8}  job", "index", "state");
+    // One write at the end: `status | head` must not panic on a closed pipe.
+    let mut text = format!("{:>5}  {:<8}  job\n", "index", "state");
     for j in &jobs {
         let (state, extra) = match job_state(j) {
             JobState::Done => {
@@ -262,11 +263,12 @@ fn status(spec_path: &Path) -> Result<()> {
                 )
             }
         };
-        println!("{:>5}  {state:<8}  {}{extra}", j.index, j.id);
+        text.push_str(&format!("{:>5}  {state:<8}  {}{extra}\n", j.index, j.id));
     }
-    println!(
-        "{} jobs: {done} done, {failed} failed, {started} started, {pending} pending",
+    text.push_str(&format!(
+        "{} jobs: {done} done, {failed} failed, {started} started, {pending} pending\n",
         jobs.len()
-    );
+    ));
+    let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
     Ok(())
 }
