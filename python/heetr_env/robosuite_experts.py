@@ -205,6 +205,8 @@ class PickPlaceExpert(Expert):
         self.half = np.array(m.geom_aabb[self.geom][3:6])
         self.aabb_c = np.array(m.geom_aabb[self.geom][0:3])
         self.oid = env.object_to_id[env.obj_to_use.lower()]
+        # the tall, light cereal box swings and slips when carried fast
+        self.carry_speed = 0.4 if env.obj_to_use == "Cereal" else 1.0
         self.placement = np.array(env.target_bin_placements[self.oid])
 
     def reset(self, obs) -> None:
@@ -251,14 +253,14 @@ class PickPlaceExpert(Expert):
             tgt = np.r_[self.eef_pos()[:2], carry_z]
             if abs(self.eef_pos()[2] - carry_z) < 0.03:
                 self.next_phase()
-            return self.action(tgt, yaw, 1.0)
+            return self.action(tgt, yaw, 1.0, max_pos=self.carry_speed)
         off = self.eef_pos()[:2] - centre[:2]
         if self.phase == 4:  # over the target quadrant
             self.count += 1
             tgt = np.r_[self.target[:2] + off, carry_z]
             if np.linalg.norm(centre[:2] - self.target[:2]) < 0.025 or self.count > 150:
                 self.next_phase()
-            return self.action(tgt, yaw, 1.0)
+            return self.action(tgt, yaw, 1.0, max_pos=self.carry_speed)
         if self.phase == 5:  # lower until the object is just above the bin floor
             self.count += 1
             bottom = centre[2] - hz
