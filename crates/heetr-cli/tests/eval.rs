@@ -295,3 +295,39 @@ m.MetaWorldEnv.step = step; sys.argv = ['heetr_env.server']; runpy.run_module('h
     assert_eq!(g["episodes_run"], 2, "{t}");
     assert_eq!(g["errors"].as_array().unwrap().len(), 1);
 }
+
+#[test]
+fn robosuite_lift_expert_scores_through_the_same_path() {
+    let Some(py) = venv_python() else { return };
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("lift");
+    let o = heetr(
+        &[
+            "eval",
+            "--policy",
+            "expert",
+            "--suite",
+            "robosuite",
+            "--task",
+            "Lift",
+            "--camera",
+            "agentview",
+            "--episodes",
+            "2",
+            "--max-steps",
+            "700",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &py,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let r = results(&out);
+    assert_eq!(r["suite"], "robosuite");
+    assert_eq!(r["groups"][0]["successes"], 2, "{}", text(&o));
+    assert!(
+        r["versions"].as_object().unwrap().contains_key("robosuite"),
+        "{}",
+        r["versions"]
+    );
+}
