@@ -228,13 +228,13 @@ impl Dataset {
     }
 }
 
-struct FileStat {
-    name: String,
+pub(crate) struct FileStat {
+    pub(crate) name: String,
     size: u64,
     mtime_ns: u64,
 }
 
-fn list_episode_files(dir: &Path) -> Result<Vec<FileStat>> {
+pub(crate) fn list_episode_files(dir: &Path) -> Result<Vec<FileStat>> {
     if !dir.exists() {
         return Err(DataError::Dataset {
             path: dir.into(),

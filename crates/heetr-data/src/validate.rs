@@ -65,33 +65,11 @@ pub fn validate_path(path: &Path) -> Result<Report, DataError> {
         }
         return Ok(report);
     }
-    if !path.exists() {
-        return Err(DataError::Dataset {
-            path: path.into(),
-            reason: "does not exist".into(),
-        });
-    }
-    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
-        .map_err(|e| DataError::Io {
-            path: path.into(),
-            source: e,
-        })?
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|p| {
-            p.extension().is_some_and(|x| x == "mcap")
-                && !p
-                    .file_name()
-                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
-        })
+    // The same listing as `Dataset::open` (hidden writer temp files are never episodes).
+    let files: Vec<PathBuf> = crate::dataset::list_episode_files(path)?
+        .into_iter()
+        .map(|f| path.join(f.name))
         .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(DataError::Dataset {
-            path: path.into(),
-            reason: "holds no episode files (*.mcap)".into(),
-        });
-    }
     use rayon::prelude::*;
     let results: Vec<(PathBuf, Result<EpisodeReader, DataError>)> = files
         .par_iter()

@@ -50,10 +50,6 @@ impl VideoRecorder {
 
     /// Writes the GIF (temp file + rename).
     pub fn write_gif(&self, path: &Path, fps: f64) -> Result<()> {
-        let io = |e: std::io::Error| EvalError::Io {
-            path: path.display().to_string(),
-            source: e,
-        };
         let every = self.frames.len().div_ceil(MAX_FRAMES).max(1);
         let (ow, oh) = (2 * self.width * SCALE + 4, self.height * SCALE);
         let mut bytes = Vec::new();
@@ -71,8 +67,7 @@ impl VideoRecorder {
                     .map_err(|e| EvalError::Input(format!("{}: {e}", path.display())))?;
             }
         }
-        heetr_data::write_atomic(path, &bytes).map_err(|e| EvalError::Input(e.to_string()))?;
-        let _ = io;
+        heetr_data::write_atomic(path, &bytes)?;
         Ok(())
     }
 }
