@@ -57,6 +57,16 @@ pub enum Activation {
     Gelu,
 }
 
+/// A modality that can be kept out of the model's input while it stays a loss target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputModality {
+    /// Proprioceptive state tokens.
+    Proprio,
+    /// Past-action tokens.
+    Action,
+}
+
 /// Everything that fixes the model's shapes and behaviour.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -101,6 +111,11 @@ pub struct ModelConfig {
     pub max_timestep: usize,
     /// Action head.
     pub action_head: ActionHead,
+    /// Modalities always replaced by their placeholder as inputs, even where present; they stay
+    /// loss targets. The paper feeds everything (default `[]`); the authors' code (PLEX,
+    /// `modalities_to_mask`) masks proprio and action on Meta-World and action on robosuite, so
+    /// a policy cannot lean on copying its own previous action.
+    pub masked_inputs: Vec<InputModality>,
 }
 
 impl Default for ModelConfig {
@@ -126,6 +141,7 @@ impl Default for ModelConfig {
             position: PositionKind::Window,
             max_timestep: 2000,
             action_head: ActionHead::MlpTanh,
+            masked_inputs: Vec::new(),
         }
     }
 }

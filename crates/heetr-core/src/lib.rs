@@ -48,7 +48,9 @@ pub mod transformer;
 pub use burn;
 pub use burn::module::Module;
 pub use burn::tensor::Device;
-pub use config::{ActionHead, Activation, EncoderKind, ModelConfig, NormKind, PositionKind};
+pub use config::{
+    ActionHead, Activation, EncoderKind, InputModality, ModelConfig, NormKind, PositionKind,
+};
 pub use error::{HeetrError, Result};
 pub use groups::Group;
 pub use input::{ModelInput, Presence};

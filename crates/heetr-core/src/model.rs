@@ -10,7 +10,8 @@
 //! ```
 //! A modality that is absent for a sample, or a padded step, gets that modality's learnable
 //! placeholder instead of its encoder output (before the position is added). The goal token uses
-//! the goal placeholder when the sample has no video.
+//! the goal placeholder when the sample has no video. A modality in `masked_inputs` always gets its
+//! placeholder (it is still a loss target).
 //!
 //! Heads read the final-LN transformer output:
 //! - the action head at the proprio token of step t (the last observation token), so â_t sees the
@@ -33,7 +34,7 @@ use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{ActionHead, ModelConfig, PositionKind};
+use crate::config::{ActionHead, InputModality, ModelConfig, PositionKind};
 use crate::encoder::{frames_to_tensor, random_offsets, CameraEncoder};
 use crate::error::Result;
 use crate::input::{ModelInput, Presence};
@@ -317,23 +318,28 @@ impl Heetr {
             let ph = self.placeholders.video.val().narrow(0, c, 1).reshape([h]);
             slots.push(fill(ph).mask_where(keep_v.clone(), tok));
         }
+        let masked = |m: InputModality| cfg.masked_inputs.contains(&m);
         let ph_p = fill(self.placeholders.proprio.val());
         slots.push(match &self.proprio_encoder {
-            Some(enc) => {
+            Some(enc) if !masked(InputModality::Proprio) => {
                 let p = Tensor::<3>::from_data(
                     TensorData::new(d.proprio.to_vec(), [b, w, cfg.proprio_dim]),
                     &dev,
                 );
                 ph_p.mask_where(keep(&d.presence.proprio), enc.forward(p))
             }
-            None => ph_p,
+            _ => ph_p,
         });
-        let a = Tensor::<3>::from_data(
-            TensorData::new(d.action.to_vec(), [b, w, cfg.action_dim]),
-            &dev,
-        );
         let ph_a = fill(self.placeholders.action.val());
-        slots.push(ph_a.mask_where(keep(&d.presence.action), self.action_encoder.forward(a)));
+        slots.push(if masked(InputModality::Action) {
+            ph_a
+        } else {
+            let a = Tensor::<3>::from_data(
+                TensorData::new(d.action.to_vec(), [b, w, cfg.action_dim]),
+                &dev,
+            );
+            ph_a.mask_where(keep(&d.presence.action), self.action_encoder.forward(a))
+        });
 
         // Positions, added to every token of a step.
         let ids: Vec<i64> = match cfg.position {

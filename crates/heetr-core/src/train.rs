@@ -49,6 +49,9 @@ pub struct StepStats {
     pub lr: f64,
     /// Global gradient norm before clipping.
     pub grad_norm: f64,
+    /// False when the norm was NaN or infinite: the update was skipped and the model returned
+    /// unchanged, so a caller can stop with its last good weights instead of poisoned ones.
+    pub applied: bool,
 }
 
 /// AdamW state plus the step counter.
@@ -128,7 +131,9 @@ impl Optimizer {
         Ok(o)
     }
 
-    /// Backward on `loss`, clip, update. Only parameters that require grad change.
+    /// Backward on `loss`, clip, update. Only parameters that require grad change. A
+    /// non-finite gradient norm skips the update (neither the weights, the moments nor the step
+    /// counter change).
     pub fn step(&mut self, model: Heetr, loss: Tensor<1>) -> (Heetr, StepStats) {
         let mut grads = GradientsParams::from_grads(loss.backward(), &model);
         let grad_norm = match self.cfg.clip_norm {
@@ -136,8 +141,23 @@ impl Optimizer {
             None => crate::clip::global_norm(&model, &grads),
         };
         let lr = self.lr();
+        if !grad_norm.is_finite() {
+            let stats = StepStats {
+                lr,
+                grad_norm,
+                applied: false,
+            };
+            return (model, stats);
+        }
         let model = self.inner.step(lr, model, grads);
         self.step += 1;
-        (model, StepStats { lr, grad_norm })
+        (
+            model,
+            StepStats {
+                lr,
+                grad_norm,
+                applied: true,
+            },
+        )
     }
 }

@@ -5,7 +5,8 @@ mod common;
 use burn::tensor::{Device, Tensor, TensorData};
 use common::*;
 use heetr_core::{
-    losses, Heetr, LossWeights, ModelInput, Outputs, Policy, PolicyOptions, PositionKind,
+    losses, Heetr, InputModality, LossWeights, ModelInput, Outputs, Policy, PolicyOptions,
+    PositionKind,
 };
 
 fn dev() -> Device {
@@ -99,6 +100,32 @@ fn absent_modalities_and_padded_steps_have_no_effect() {
     let mut j = base.clone();
     j.proprio[w * p] += 5.0; // sample 1 has proprio
     assert!(max_abs_diff(&a0, &run(&m, &j).0) > 1e-6);
+}
+
+#[test]
+fn masked_inputs_are_ignored_as_inputs_but_stay_targets() {
+    let mut cfg = tiny_config();
+    let base = random_input(&cfg, 2, 5);
+    let mut i = base.clone();
+    i.proprio.iter_mut().for_each(|x| *x += 3.0);
+    i.action.iter_mut().for_each(|x| *x = -*x);
+    let fed = Heetr::new(&cfg, &dev()).unwrap();
+    assert!(max_abs_diff(&run(&fed, &base).0, &run(&fed, &i).0) > 1e-6);
+    cfg.masked_inputs = vec![InputModality::Proprio, InputModality::Action];
+    let m = Heetr::new(&cfg, &dev()).unwrap();
+    let ((a0, e0), (a1, e1)) = (run(&m, &base), run(&m, &i));
+    assert_eq!(max_abs_diff(&a0, &a1), 0.0);
+    assert_eq!(max_abs_diff(&e0, &e1), 0.0);
+    // The action is still the L_A target: new targets, new loss.
+    let w = LossWeights {
+        action: 1.0,
+        video: None,
+    };
+    let la = |inp: &ModelInput| {
+        let o = m.forward(inp, false).unwrap();
+        losses(&o, inp, w, false).action.into_scalar::<f32>()
+    };
+    assert_ne!(la(&base), la(&i));
 }
 
 #[test]

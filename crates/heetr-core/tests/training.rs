@@ -45,6 +45,27 @@ fn overfits_one_tiny_batch() {
     assert!(last < 2e-3 && last < first / 50.0, "L_A {first} -> {last}");
 }
 
+#[test]
+fn a_non_finite_gradient_is_never_applied() {
+    let cfg = tiny_config();
+    let dev = ad();
+    let m = Heetr::new(&cfg, &dev).unwrap();
+    let input = random_input(&cfg, 2, 3);
+    let before = m.forward(&input, false).unwrap().action_pred.into_data();
+    let mut opt = Optimizer::new(OptimConfig::default());
+    let l = losses(
+        &m.forward(&input, true).unwrap(),
+        &input,
+        LossWeights::default(),
+        true,
+    );
+    let (m, stats) = opt.step(m, l.total * f32::NAN);
+    assert!(!stats.applied && stats.grad_norm.is_nan(), "{stats:?}");
+    assert_eq!(opt.steps(), 0);
+    let after = m.forward(&input, false).unwrap().action_pred.into_data();
+    assert_eq!(before, after, "weights changed after a NaN gradient");
+}
+
 fn grads_of(m: &Heetr, stop_grad: bool) -> GradientsParams {
     let cfg = m.config().clone();
     let mut i = random_input(&cfg, 3, 12);

@@ -453,7 +453,7 @@ impl Run {
             }
             let (m, stats) = opt.step(model, l.total);
             model = m;
-            if !stats.grad_norm.is_finite() {
+            if !stats.applied {
                 return Err(non_finite(
                     step + 1,
                     &src.name,
