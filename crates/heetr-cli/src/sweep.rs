@@ -18,7 +18,8 @@ pub enum SweepCmd {
     },
     /// Done / failed / started / pending jobs, with the log of each failure.
     Status { spec: PathBuf },
-    /// Write figure2.csv and figure2.json: mean and std of success over seeds per task x demos x method.
+    /// Write <name>.csv, .json and .md (the spec's `name`, default figure2): mean and std of
+    /// success over seeds per task x demos x method, with the spec's `[reference]` numbers.
     Aggregate {
         spec: PathBuf,
         /// Output directory. Default: the sweep's `out`.
@@ -81,12 +82,15 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             let jobs = s.expand()?;
             let fig = aggregate::figure(&s, &jobs)?;
             let dir = out.unwrap_or_else(|| s.out.clone());
-            aggregate::write(&fig, &dir)?;
+            let paths = aggregate::write(&fig, &dir)?;
             let missing: usize = fig.points.iter().map(|p| p.missing.len()).sum();
             println!(
-                "wrote {} and {} ({} points; {} cell(s) without results)",
-                dir.join("figure2.csv").display(),
-                dir.join("figure2.json").display(),
+                "wrote {} ({} points; {} cell(s) without results)",
+                paths
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", "),
                 fig.points.len(),
                 missing
             );

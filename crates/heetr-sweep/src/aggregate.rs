@@ -1,11 +1,13 @@
-//! Per task x demos x method: mean and sample std of the cells' success rates over seeds.
+//! Per task x demos x method: mean and sample std of the cells' success rates over seeds,
+//! written as `<name>.csv`, `<name>.json` and a markdown table `<name>.md` (with the spec's
+//! `[reference]` numbers as a last column when it has them).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
 use crate::error::{Result, SweepError};
-use crate::spec::{Job, JobKind, Spec};
+use crate::spec::{Job, JobKind, ReferenceSpec, Spec};
 use crate::write_atomic;
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -27,14 +29,19 @@ pub struct Point {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Figure {
+    /// File stem of the aggregates (the spec's `name`).
+    pub name: String,
     pub tasks: Vec<String>,
     pub demos: Vec<u32>,
     /// (name, label) in spec order.
     pub methods: Vec<(String, String)>,
     pub eval_episodes: u32,
+    pub eval_max_steps: u32,
     /// Which checkpoint the evals scored (`final` or `best-of-N`), from results.json.
     pub checkpoint: Vec<String>,
     pub points: Vec<Point>,
+    /// Published numbers per task (the spec's `[reference]`).
+    pub reference: Option<ReferenceSpec>,
 }
 
 /// A cell's success rate: the (single) group of its eval report.
@@ -126,6 +133,7 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
         }
     }
     Ok(Figure {
+        name: spec.name().to_string(),
         tasks: spec.grid.tasks.clone(),
         demos: spec.grid.demos.clone(),
         methods: spec
@@ -139,8 +147,10 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
             })
             .collect(),
         eval_episodes: spec.eval.episodes,
+        eval_max_steps: spec.eval.max_steps,
         checkpoint: labels,
         points,
+        reference: spec.reference.clone(),
     })
 }
 
@@ -148,8 +158,67 @@ fn fmt(x: Option<f64>) -> String {
     x.map(|v| format!("{v:.4}")).unwrap_or_default()
 }
 
-/// Writes `<dir>/figure2.csv` and `<dir>/figure2.json`.
-pub fn write(fig: &Figure, dir: &Path) -> Result<()> {
+/// A success rate in percent with one decimal.
+fn pct(x: f64) -> String {
+    format!("{:.1}", 100.0 * x)
+}
+
+/// The markdown table: one row per task x demos, one column per method label (mean +- sample std
+/// over seeds, in %), then the reference column; a caption line says what the numbers are.
+pub fn markdown(fig: &Figure) -> String {
+    let mut head = vec!["task".to_string(), "demos".to_string()];
+    head.extend(fig.methods.iter().map(|(_, label)| label.clone()));
+    if let Some(r) = &fig.reference {
+        head.push(r.label.clone());
+    }
+    let mut md = format!("| {} |\n|{}\n", head.join(" | "), "---|".repeat(head.len()));
+    for task in &fig.tasks {
+        for &demos in &fig.demos {
+            let mut row = vec![task.clone(), demos.to_string()];
+            for (name, _) in &fig.methods {
+                let p = fig
+                    .points
+                    .iter()
+                    .find(|p| &p.task == task && p.demos == demos && &p.method == name);
+                row.push(match p {
+                    None => "-".into(),
+                    Some(p) => {
+                        let total = p.n + p.missing.len();
+                        let seeds = match (p.n, p.missing.len()) {
+                            (1, 0) => "1 seed".to_string(),
+                            (n, 0) => format!("{n} seeds"),
+                            (n, _) => {
+                                format!("{n} of {total} seed{}", if total == 1 { "" } else { "s" })
+                            }
+                        };
+                        match (p.mean, p.std) {
+                            (Some(m), Some(s)) => format!("{} +- {} ({seeds})", pct(m), pct(s)),
+                            _ => format!("- ({seeds})"),
+                        }
+                    }
+                });
+            }
+            if let Some(r) = &fig.reference {
+                row.push(r.success.get(task).map(|&v| pct(v)).unwrap_or("-".into()));
+            }
+            md.push_str(&format!("| {} |\n", row.join(" | ")));
+        }
+    }
+    let checkpoint = if fig.checkpoint.is_empty() {
+        "none evaluated yet".to_string()
+    } else {
+        fig.checkpoint.join(", ")
+    };
+    md.push_str(&format!(
+        "\nSuccess rate in %, mean +- sample std over training seeds; {} eval episodes per seed, \
+         at most {} steps each; checkpoint: {checkpoint}.\n",
+        fig.eval_episodes, fig.eval_max_steps
+    ));
+    md
+}
+
+/// Writes `<dir>/<name>.csv`, `<dir>/<name>.json` and `<dir>/<name>.md`; returns their paths.
+pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
     let mut csv = String::from("task,demos,method,label,mean,std,n,seeds,missing_seeds\n");
     for p in &fig.points {
         let join = |v: &[u64]| {
@@ -171,15 +240,99 @@ pub fn write(fig: &Figure, dir: &Path) -> Result<()> {
             join(&p.missing)
         ));
     }
-    write_atomic(&dir.join("figure2.csv"), csv.as_bytes())?;
+    let paths: Vec<PathBuf> = ["csv", "json", "md"]
+        .iter()
+        .map(|ext| dir.join(format!("{}.{ext}", fig.name)))
+        .collect();
+    write_atomic(&paths[0], csv.as_bytes())?;
     write_atomic(
-        &dir.join("figure2.json"),
+        &paths[1],
         &serde_json::to_vec_pretty(fig).expect("serializable"),
-    )
+    )?;
+    write_atomic(&paths[2], markdown(fig).as_bytes())?;
+    Ok(paths)
 }
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    fn point(task: &str, rates: &[f64], missing: &[u64]) -> Point {
+        let (mean, std) = match rates.is_empty() {
+            true => (None, None),
+            false => {
+                let (m, s) = mean_std(rates);
+                (Some(m), Some(s))
+            }
+        };
+        Point {
+            task: task.into(),
+            demos: 75,
+            method: "bc".into(),
+            label: "BC".into(),
+            mean,
+            std,
+            n: rates.len(),
+            seeds: (0..rates.len() as u64).collect(),
+            rates: rates.to_vec(),
+            missing: missing.to_vec(),
+        }
+    }
+
+    #[test]
+    fn markdown_table_with_reference_and_missing_seeds() {
+        let fig = Figure {
+            name: "robosuite_table".into(),
+            tasks: vec!["Lift".into(), "Stack".into(), "Door".into()],
+            demos: vec![75],
+            methods: vec![("bc".into(), "BC".into())],
+            eval_episodes: 50,
+            eval_max_steps: 700,
+            checkpoint: vec!["final".into()],
+            points: vec![
+                point("Lift", &[0.9, 1.0], &[]),
+                point("Stack", &[0.5], &[1, 2]),
+                point("Door", &[], &[0]),
+            ],
+            reference: Some(ReferenceSpec {
+                label: "paper".into(),
+                success: [("Lift".to_string(), 0.976), ("Stack".to_string(), 0.84)].into(),
+            }),
+        };
+        let md = markdown(&fig);
+        let lines: Vec<&str> = md.lines().collect();
+        assert_eq!(lines[0], "| task | demos | BC | paper |");
+        assert_eq!(lines[1], "|---|---|---|---|");
+        assert_eq!(lines[2], "| Lift | 75 | 95.0 +- 7.1 (2 seeds) | 97.6 |");
+        assert_eq!(
+            lines[3],
+            "| Stack | 75 | 50.0 +- 0.0 (1 of 3 seeds) | 84.0 |"
+        );
+        assert_eq!(lines[4], "| Door | 75 | - (0 of 1 seed) | - |");
+        assert!(lines[6]
+            .contains("50 eval episodes per seed, at most 700 steps each; checkpoint: final"));
+
+        let dir = tempfile::tempdir().unwrap();
+        let paths = write(&fig, dir.path()).unwrap();
+        let names: Vec<String> = paths
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "robosuite_table.csv",
+                "robosuite_table.json",
+                "robosuite_table.md"
+            ]
+        );
+        assert_eq!(std::fs::read_to_string(&paths[2]).unwrap(), md);
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&paths[1]).unwrap()).unwrap();
+        assert_eq!(json["reference"]["success"]["Lift"], 0.976);
+        assert_eq!(json["eval_max_steps"], 700);
+    }
+
     #[test]
     fn sample_std() {
         let (m, s) = super::mean_std(&[0.2, 0.4, 0.6]);

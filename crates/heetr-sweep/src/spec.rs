@@ -2,6 +2,7 @@
 //!
 //! ```toml
 //! out = "runs/figure2-tiny"          # sweep directory, relative to the working directory
+//! name = "figure2"                   # stem of the aggregates: figure2.csv, .json, .md (default)
 //!
 //! [[pretrain]]                       # stage 1: one job per entry (`heetr pretrain`)
 //! name = "heetr"
@@ -32,10 +33,14 @@
 //! episodes = 50
 //! max_steps = 500
 //! args = ["--seed", "{seed}"]
+//!
+//! [reference]                        # optional: published numbers, a column of the .md table
+//! label = "paper"
+//! success = { door-lock-v3 = 0.9 }   # per task, a fraction in [0, 1]
 //! ```
 //! Placeholders in `set` and `args`: `{task}`, `{demos}`, `{seed}`, `{method}`, `{cell}`.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -50,6 +55,9 @@ pub struct Spec {
     /// The `heetr` binary the jobs run. Default: the binary running the sweep.
     #[serde(default)]
     pub heetr: Option<PathBuf>,
+    /// File stem of the aggregates (`<name>.csv`, `.json`, `.md`). Default: `figure2`.
+    #[serde(default)]
+    pub name: Option<String>,
     #[serde(default)]
     pub pretrain: Vec<PretrainSpec>,
     #[serde(default)]
@@ -58,6 +66,8 @@ pub struct Spec {
     #[serde(default)]
     pub cell: CellSpec,
     pub eval: EvalSpec,
+    #[serde(default)]
+    pub reference: Option<ReferenceSpec>,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -108,6 +118,16 @@ pub struct EvalSpec {
     pub max_steps: u32,
     #[serde(default)]
     pub args: Vec<String>,
+}
+
+/// Published success rates to print beside ours (a column of the aggregate's markdown table).
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceSpec {
+    /// Column header, e.g. `paper`.
+    pub label: String,
+    /// Task -> success rate as a fraction in [0, 1]; tasks outside the grid are ignored.
+    pub success: BTreeMap<String, f64>,
 }
 
 /// What a job trains and evaluates.
@@ -185,7 +205,24 @@ impl Spec {
         Ok(spec)
     }
 
+    /// File stem of the aggregates.
+    pub fn name(&self) -> &str {
+        self.name.as_deref().unwrap_or("figure2")
+    }
+
     fn check(&self) -> Result<()> {
+        if let Some(n) = &self.name {
+            check_name("sweep", n)?;
+        }
+        if let Some(r) = &self.reference {
+            for (task, &v) in &r.success {
+                if !(0.0..=1.0).contains(&v) {
+                    return Err(bad(format!(
+                        "reference.success.{task} = {v}: a success rate is a fraction in [0, 1]"
+                    )));
+                }
+            }
+        }
         let mut names = BTreeSet::new();
         for p in &self.pretrain {
             check_name("pretrain", &p.name)?;
@@ -487,6 +524,27 @@ args = ["--seed", "{seed}"]
             .expand()
             .unwrap_err();
         assert!(e.to_string().contains("unknown placeholder {sed}"), "{e}");
+    }
+
+    #[test]
+    fn name_and_reference() {
+        let spec = parse(SPEC).unwrap();
+        assert_eq!(spec.name(), "figure2");
+        assert_eq!(spec.reference, None);
+        let s = format!(
+            "name = \"robosuite_table\"\n{SPEC}[reference]\nlabel = \"paper\"\nsuccess = {{ door-lock-v3 = 0.976, Lift = 0.5 }}\n"
+        );
+        let spec = parse(&s).unwrap();
+        assert_eq!(spec.name(), "robosuite_table");
+        let r = spec.reference.as_ref().unwrap();
+        assert_eq!(r.label, "paper");
+        assert_eq!(r.success["door-lock-v3"], 0.976);
+        let e = parse(&s.replace("0.976", "97.6")).unwrap_err();
+        assert!(e.to_string().contains("fraction in [0, 1]"), "{e}");
+        let e = parse(&s.replace("robosuite_table", "rs/table")).unwrap_err();
+        assert!(e.to_string().contains("sweep name"), "{e}");
+        let e = parse(&s.replace("label = \"paper\"", "lable = \"paper\"")).unwrap_err();
+        assert!(e.to_string().contains("lable"), "{e}");
     }
 
     #[test]

@@ -1,0 +1,129 @@
+//! `scripts/robosuite_table.sh`: the sweep spec it writes for the paper budget and the empty
+//! table (`--table-only`: no simulator, no training), its usage errors, and, in the end-to-end
+//! tier (single-node Slurm up, as in CI, or `HEETR_SWEEP_E2E=1`), one task of the tiny budget
+//! through collection, training, a 1-episode eval and the table (~1 min on 2 cores).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use heetr_sweep::{JobKind, Spec};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn script(args: &[&str]) -> Output {
+    Command::new("bash")
+        .arg(root().join("scripts/robosuite_table.sh"))
+        .args(args)
+        .env("HEETR", env!("CARGO_BIN_EXE_heetr"))
+        .output()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn paper_budget_spec_and_an_empty_table() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().to_str().unwrap();
+    let o = script(&["--budget", "paper", "--table-only", "--out", out]);
+    assert!(o.status.success(), "{}", text(&o));
+
+    let spec = Spec::load(&d.path().join("robosuite_table.toml")).unwrap();
+    assert_eq!(spec.name(), "robosuite_table");
+    let jobs = spec.expand().unwrap();
+    assert_eq!(jobs.len(), 9 * 5, "9 tasks x 5 seeds, no pretraining");
+    assert!(jobs.iter().all(|j| !j.is_pretrain()));
+    let cell = jobs
+        .iter()
+        .find(|j| j.id == "bc.NutAssemblyRound.d75.s3")
+        .unwrap();
+    assert!(matches!(&cell.kind, JobKind::Cell { init: None, .. }));
+    let train = cell.steps[0].join(" ");
+    assert!(
+        train.starts_with("pretrain --config configs/robosuite/bc.toml --out "),
+        "{train}"
+    );
+    for part in [
+        format!("--set datasets.0.path={out}/data"),
+        r#"--set datasets.0.filter.tasks=["NutAssemblyRound"]"#.to_string(),
+        "--set datasets.0.filter.max_episodes=75 --set train.seed=3".to_string(),
+    ] {
+        assert!(train.contains(&part), "{part} not in {train}");
+    }
+    let eval = cell.steps[1].join(" ");
+    assert!(
+        eval.contains("--task NutAssemblyRound --episodes 50 --max-steps 700"),
+        "{eval}"
+    );
+    assert!(
+        eval.contains("--suite robosuite --seed 3 --workers 4"),
+        "{eval}"
+    );
+
+    let md = std::fs::read_to_string(d.path().join("robosuite_table.md")).unwrap();
+    assert!(
+        md.starts_with("| task | demos | ours: HEETR BC, no pretraining | paper (5 seeds) |\n"),
+        "{md}"
+    );
+    assert_eq!(md.lines().filter(|l| l.starts_with('|')).count(), 2 + 9);
+    assert!(
+        md.contains("| Lift | 75 | - (0 of 5 seeds) | 97.6 |"),
+        "{md}"
+    );
+    assert!(md.contains("| NutAssemblyRound | 75 | - (0 of 5 seeds) | 46.4 |"));
+    assert!(d.path().join("robosuite_table.csv").is_file());
+    assert!(d.path().join("robosuite_table.json").is_file());
+}
+
+#[test]
+fn usage_errors() {
+    for (args, msg) in [
+        (&["--budget", "cpu"][..], "--budget must be tiny or paper"),
+        (&["--tasks", "Lift,lift"][..], "unknown task 'lift'"),
+        (&["--seeds", "0"][..], "--seeds must be a positive integer"),
+        (&["--frobnicate"][..], "unknown argument --frobnicate"),
+    ] {
+        let o = script(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+        assert!(text(&o).contains(msg), "{args:?}: {}", text(&o));
+    }
+}
+
+#[test]
+fn tiny_budget_one_task_end_to_end() {
+    let slurm_env =
+        Path::new(&std::env::var("HEETR_SLURM_DIR").unwrap_or_else(|_| "/tmp/heetr-slurm".into()))
+            .join("env");
+    let run = match std::env::var("HEETR_SWEEP_E2E").ok().as_deref() {
+        Some("1") => true,
+        Some("0") => false,
+        _ => slurm_env.is_file(),
+    };
+    if !run || !root().join(".venv/bin/python").is_file() {
+        eprintln!("SKIPPED tiny_budget_one_task_end_to_end: needs the venv and HEETR_SWEEP_E2E=1 (or the single-node Slurm)");
+        return;
+    }
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().to_str().unwrap();
+    let args = ["--budget", "tiny", "--tasks", "Lift", "--episodes", "1"];
+    let o = script(&[&args[..], &["--out", out]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    let csv = std::fs::read_to_string(d.path().join("robosuite_table.csv")).unwrap();
+    assert!(csv.contains("\nLift,3,bc,"), "{csv}");
+    let md = std::fs::read_to_string(d.path().join("robosuite_table.md")).unwrap();
+    assert!(md.contains("| Lift | 3 | "), "{md}");
+    assert!(md.contains("(1 seed) | 97.6 |"), "{md}");
+    assert!(md.contains("1 eval episodes per seed, at most 60 steps each; checkpoint: final"));
+    // A rerun collects nothing new and recomputes no cell.
+    let o = script(&[&args[..], &["--out", out]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("0 ran, 1 skipped"), "{}", text(&o));
+}
