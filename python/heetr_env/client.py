@@ -18,13 +18,13 @@ class ServerError(Exception):
 
 
 class Client:
-    def __init__(self, python: str = sys.executable, gl: str | None = None):
+    def __init__(self, python: str = sys.executable, gl: str | None = None, module: str = "heetr_env.server", args=()):
         env = dict(os.environ)
         env.setdefault("MUJOCO_GL", gl or "egl")
         here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env["PYTHONPATH"] = here + os.pathsep + env.get("PYTHONPATH", "")
         self.proc = subprocess.Popen(
-            [python, "-m", "heetr_env.server"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env
+            [python, "-m", module, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env
         )
 
     def call(self, header: dict, blobs: dict | None = None):

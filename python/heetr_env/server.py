@@ -44,7 +44,6 @@ def main() -> int:
     warnings.filterwarnings("ignore", category=UserWarning)
 
     from . import PROTOCOL_VERSION, __version__
-    from .protocol import ProtocolError, read_message, write_message
     from .suites import EnvError, SUITES, load_suite
 
     state = {"env": None}
@@ -128,6 +127,23 @@ def main() -> int:
             raise EnvError("bad_request", f"field {key!r} must be an integer, got {v!r}")
         return v
 
+    rc = serve(inp, out, handle)
+    if rc == 0 and state["env"] is not None:
+        state["env"].close()
+    return rc
+
+
+def serve(inp, out, handle) -> int:
+    """Answer framed requests with `handle(header, blobs) -> (reply, blobs)` until EOF on `inp`
+    (0), a successful `close` (0) or a malformed frame (3, after one `protocol` error reply).
+
+    `EnvError`s become error replies of their kind; any other exception is an `env_error` reply
+    whose traceback also goes to stderr, and the loop keeps serving. Shared by the env server and
+    the robomimic reader (heetr_env.robomimic), so both speak the protocol the same way.
+    """
+    from .protocol import ProtocolError, read_message, write_message
+    from .suites import EnvError
+
     while True:
         try:
             msg = read_message(inp)
@@ -135,7 +151,7 @@ def main() -> int:
             write_message(out, {"ok": False, "error": {"kind": "protocol", "message": str(exc)}})
             return 3
         if msg is None:  # the client went away
-            break
+            return 0
         header, blobs = msg
         t0 = time.perf_counter()
         try:
@@ -154,10 +170,7 @@ def main() -> int:
         reply["ms"] = round((time.perf_counter() - t0) * 1000.0, 3)
         write_message(out, reply, rblobs)
         if header.get("op") == "close" and reply["ok"]:
-            break
-    if state["env"] is not None:
-        state["env"].close()
-    return 0
+            return 0
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ pub enum CollectCmd {
 
 /// The env-server suite an episode comes from, and what that implies for its metadata.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Suite {
+pub(crate) enum Suite {
     Metaworld,
     Robosuite,
 }
@@ -63,7 +63,7 @@ impl Suite {
         }
     }
 
-    fn proprio_names(self) -> &'static [&'static str] {
+    pub(crate) fn proprio_names(self) -> &'static [&'static str] {
         match self {
             Suite::Metaworld => &[
                 "hand_x",
@@ -89,7 +89,7 @@ impl Suite {
         }
     }
 
-    fn action_names(self) -> &'static [&'static str] {
+    pub(crate) fn action_names(self) -> &'static [&'static str] {
         match self {
             Suite::Metaworld => &["dx", "dy", "dz", "gripper"],
             Suite::Robosuite => &["dx", "dy", "dz", "dax", "day", "daz", "gripper"],
@@ -103,7 +103,7 @@ impl Suite {
         }
     }
 
-    fn camera_role(self, name: &str) -> CameraRole {
+    pub(crate) fn camera_role(self, name: &str) -> CameraRole {
         match (self, name) {
             (Suite::Metaworld, "corner") | (Suite::Robosuite, "agentview") => CameraRole::Primary,
             (Suite::Metaworld, "gripperPOV" | "behindGripper")
@@ -596,7 +596,7 @@ fn plan(
     }
 }
 
-fn dataset_name(dir: &Path) -> String {
+pub(crate) fn dataset_name(dir: &Path) -> String {
     let raw = dir
         .canonicalize()
         .ok()
@@ -614,7 +614,7 @@ fn dataset_name(dir: &Path) -> String {
         .collect()
 }
 
-fn ensure_writable(dir: &Path) -> Result<()> {
+pub(crate) fn ensure_writable(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| {
         format!(
             "cannot create the output directory {} (--out)",
@@ -1294,7 +1294,7 @@ fn push(
 
 /// A killed run leaves the writer's temp file (`.NAME.PID.tmp`) beside the episode; remove it
 /// before writing that episode again.
-fn remove_stale_temps(path: &Path) {
+pub(crate) fn remove_stale_temps(path: &Path) {
     let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
         return;
     };

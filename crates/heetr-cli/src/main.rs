@@ -4,6 +4,7 @@
 mod collect;
 mod data;
 mod eval;
+mod import;
 mod sweep;
 mod train;
 
@@ -31,6 +32,9 @@ enum Cmd {
     /// Roll scripted experts out in simulation and write MCAP episodes.
     #[command(subcommand)]
     Collect(collect::CollectCmd),
+    /// Convert datasets of other tools (robomimic HDF5) into MCAP episodes.
+    #[command(subcommand)]
+    Import(import::ImportCmd),
     /// Roll a trained policy (or the scripted expert) out in MuJoCo; report success over seeds.
     Eval(eval::EvalArgs),
     /// Pretrain on a p_D mixture of heteromodal datasets from a TOML config (configs/).
@@ -51,6 +55,7 @@ fn main() {
     let result = match cli.cmd {
         Cmd::Data(cmd) => data::run(cmd),
         Cmd::Collect(cmd) => collect::run(cmd),
+        Cmd::Import(cmd) => import::run(cmd),
         Cmd::Eval(args) => eval::run(args),
         Cmd::Pretrain(args) => train::pretrain(args),
         Cmd::Finetune(args) => train::finetune(args),

@@ -1,6 +1,7 @@
 //! One env server process and the typed requests it answers.
 
 use std::collections::{BTreeMap, VecDeque};
+use std::ffi::OsStr;
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -260,10 +261,46 @@ impl EnvClient {
     }
 
     fn spawn_with(cfg: &ServerConfig, backend: GlBackend) -> Result<EnvClient> {
-        let py = &cfg.python;
+        let mut client = EnvClient::start(
+            &cfg.python,
+            "heetr_env.server",
+            &[],
+            Some(backend),
+            cfg.timeouts,
+        )?;
+        client.greet(json!({"op": "hello", "gl": cfg.probe_gl}))?;
+        Ok(client)
+    }
+
+    /// Send `hello` (within the startup limit) and check the protocol version.
+    pub(crate) fn greet(&mut self, request: Value) -> Result<&Hello> {
+        let t = self.timeouts.startup;
+        let reply = self.request("hello", Message::new(request), t)?;
+        let hello: Hello = parse_header(&reply, "hello")?;
+        if hello.protocol != PROTOCOL_VERSION {
+            return Err(EnvError::Version {
+                expected: PROTOCOL_VERSION,
+                got: hello.protocol,
+            });
+        }
+        self.hello = hello;
+        Ok(&self.hello)
+    }
+
+    /// Start `python -u -m MODULE ARGS...` speaking the framed protocol on its stdin/stdout,
+    /// without greeting it: the reader threads, the stderr tail and the time limits that every
+    /// Python helper of heetr shares (the env server, the robomimic reader). `gl` sets
+    /// `MUJOCO_GL`; `None` leaves it unset (a helper that renders nothing).
+    pub(crate) fn start(
+        py: &PythonEnv,
+        module: &str,
+        args: &[&OsStr],
+        gl: Option<GlBackend>,
+        timeouts: Timeouts,
+    ) -> Result<EnvClient> {
         let mut cmd = Command::new(&py.python);
-        cmd.args(["-u", "-m", "heetr_env.server"])
-            .env("MUJOCO_GL", backend.as_str())
+        cmd.args(["-u", "-m", module])
+            .args(args)
             .env("PYTHONDONTWRITEBYTECODE", "1")
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
@@ -278,11 +315,15 @@ impl EnvClient {
                 std::env::join_paths(paths).unwrap_or_else(|_| dir.clone().into_os_string()),
             );
         }
+        if let Some(b) = gl {
+            cmd.env("MUJOCO_GL", b.as_str());
+        }
         let mut child = cmd.spawn().map_err(|source| EnvError::Spawn {
             python: py.python.clone(),
+            module: module.to_string(),
             source,
         })?;
-        tracing::debug!(pid = child.id(), python = %py.python.display(), backend = backend.as_str(), "env server started");
+        tracing::debug!(pid = child.id(), python = %py.python.display(), module, "python helper started");
         let stdin = child.stdin.take();
         let mut stdout = child.stdout.take().expect("piped stdout");
         let stderr_pipe = child.stderr.take().expect("piped stderr");
@@ -329,7 +370,7 @@ impl EnvClient {
                 .expect("spawn stderr thread");
         }
 
-        let mut client = EnvClient {
+        Ok(EnvClient {
             child,
             stdin,
             rx,
@@ -343,26 +384,13 @@ impl EnvClient {
                 suites: Vec::new(),
                 gl_backend: String::new(),
             },
-            backend,
+            // only the env server renders; the field is meaningless for other helpers
+            backend: gl.unwrap_or(GlBackend::Egl),
             cameras: Vec::new(),
-            timeouts: cfg.timeouts,
+            timeouts,
             dead: false,
             pending: None,
-        };
-        let reply = client.request(
-            "hello",
-            Message::new(json!({"op": "hello", "gl": cfg.probe_gl})),
-            cfg.timeouts.startup,
-        )?;
-        let hello: Hello = parse_header(&reply, "hello")?;
-        if hello.protocol != PROTOCOL_VERSION {
-            return Err(EnvError::Version {
-                expected: PROTOCOL_VERSION,
-                got: hello.protocol,
-            });
-        }
-        client.hello = hello;
-        Ok(client)
+        })
     }
 
     pub fn hello(&self) -> &Hello {

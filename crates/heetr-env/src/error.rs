@@ -14,9 +14,10 @@ pub enum EnvError {
     #[error("Python interpreter {path} (from {origin}) does not exist; fix the path or run scripts/setup_python.sh")]
     PythonMissing { path: PathBuf, origin: String },
 
-    #[error("cannot start the env server `{python} -m heetr_env.server`: {source}")]
+    #[error("cannot start `{} -m {module}`: {source}", .python.display())]
     Spawn {
         python: PathBuf,
+        module: String,
         source: std::io::Error,
     },
 

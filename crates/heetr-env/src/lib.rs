@@ -7,6 +7,9 @@
 //! task, import error, crash, EOF, silence) into an [`EnvError`] that carries the server's stderr.
 //! It knows nothing of models or episode files.
 //!
+//! The same process machinery runs the robomimic reader (`python -m heetr_env.robomimic FILE`,
+//! module [`robomimic`]), which streams a robomimic HDF5 dataset demo by demo for `heetr import`.
+//!
 //! ```no_run
 //! use heetr_env::{EnvClient, MakeSpec, ServerConfig, Split};
 //! # fn main() -> Result<(), heetr_env::EnvError> {
@@ -29,6 +32,7 @@ mod error;
 mod pool;
 pub mod protocol;
 pub mod python;
+pub mod robomimic;
 
 pub use client::{
     CameraInfo, EnvClient, EnvInfo, GlBackend, GlChoice, Hello, Image, MakeSpec, Observation,
