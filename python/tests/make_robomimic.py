@@ -2,13 +2,13 @@
 
     python python/tests/make_robomimic.py OUT.hdf5                      # the test file: demo_0, demo_2, demo_10
     python python/tests/make_robomimic.py OUT.hdf5 --variant nan_actions
-    python python/tests/make_robomimic.py OUT.hdf5 --demos 50 --steps 150 --size 84   # benchmark size
+    python python/tests/make_robomimic.py OUT.hdf5 --demos 50 --steps 150 --size 84 [--noise]   # benchmark size
 
 Values are formulas of (demo number, step, ...) that the Rust test (crates/heetr-cli/tests/import.rs)
 recomputes, so it can check pixels and floats bit for bit without reading HDF5 itself:
   pixel(cam, d, t, y, x, c) = (cam * 50 + d * 7 + t * 3 + y * 5 + x * 11 + c * 17) % 256   (row y = 0 is the top)
   proprio(d, t, j)         = 1000 + d * 100 + t + j / 8         (j: eef_pos 0..3, eef_quat 3..7, gripper_qpos 7..9)
-  action(d, t, j)          = (d * 8 + t * 2 + j) / 256 - 0.5    (in [-1, 1]; both exact in float32)
+  action(d, t, j)          = (d * 8 + t * 2 + j) % 256 / 256 - 0.5    (in [-0.5, 0.5); both exact in float32)
 Rewards are sparse: demo 0 succeeds on its last transition, demo 2 at transition steps - 3, others never.
 """
 
@@ -51,14 +51,19 @@ def proprio(d: int, n: int) -> np.ndarray:
 def actions(d: int, n: int) -> np.ndarray:
     t = np.arange(n, dtype=np.float64).reshape(n, 1)
     j = np.arange(7, dtype=np.float64).reshape(1, 7)
-    return (d * 8 + t * 2 + j) / 256 - 0.5
+    return (d * 8 + t * 2 + j) % 256 / 256 - 0.5
 
 
 def steps_of(d: int, steps: int | None) -> int:
     return steps if steps is not None else 5 + d % 7  # demo_0: 5, demo_2: 7, demo_10: 8
 
 
-def write(path: str, variant: str = "good", demos=(0, 2, 10), steps: int | None = None, size: int = 8) -> None:
+def write(
+    path: str, variant: str = "good", demos=(0, 2, 10), steps: int | None = None, size: int = 8, noise: bool = False
+) -> None:
+    """`noise`: uniform random pixels instead of the formula (incompressible: the benchmark's
+    worst case; rendered frames compress between the two)."""
+    rng = np.random.default_rng(0)
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; one of {VARIANTS}")
     with h5py.File(path, "w") as f:
@@ -113,6 +118,8 @@ def write(path: str, variant: str = "good", demos=(0, 2, 10), steps: int | None 
                 o = g.create_group(group)
                 for ci, cam in enumerate(CAMERAS):
                     img = pixels(ci, d, n + 1, size, size)[shift : shift + n]
+                    if noise:
+                        img = rng.integers(0, 256, img.shape, dtype=np.uint8)
                     if variant == "image_dtype" and ci == 0:
                         img = img.astype(np.float32) / 255.0
                     if variant == "image_shape" and ci == 0:
@@ -141,9 +148,10 @@ def main() -> None:
     p.add_argument("--demos", type=int, help="demo_0 .. demo_{N-1} instead of demo_0, demo_2, demo_10")
     p.add_argument("--steps", type=int, help="steps per demo (default 5 + d %% 7)")
     p.add_argument("--size", type=int, default=8, help="square image size")
+    p.add_argument("--noise", action="store_true", help="random pixels (incompressible) instead of the formula")
     a = p.parse_args()
     demos = tuple(range(a.demos)) if a.demos else (0, 2, 10)
-    write(a.out, a.variant, demos, a.steps, a.size)
+    write(a.out, a.variant, demos, a.steps, a.size, a.noise)
 
 
 if __name__ == "__main__":

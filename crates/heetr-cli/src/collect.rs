@@ -739,6 +739,15 @@ fn matches(existing: &EpisodeInfo, want: &EpisodeInfo) -> std::result::Result<()
         a.extra.remove(k);
         b.extra.remove(k);
     }
+    differing_settings(&a, &b)
+}
+
+/// `Err` names the fields in which two episode records differ ("cameras, extra"). Callers first
+/// clear what is an output rather than a setting (versions, per-variation details).
+pub(crate) fn differing_settings(
+    a: &EpisodeInfo,
+    b: &EpisodeInfo,
+) -> std::result::Result<(), String> {
     if a == b {
         return Ok(());
     }

@@ -18,7 +18,9 @@ use heetr_data::{
 use heetr_env::robomimic::{DatasetInfo, DemoChunk, DemoInfo, RobomimicReader, Selection};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::collect::{dataset_name, ensure_writable, remove_stale_temps, Suite};
+use crate::collect::{
+    dataset_name, differing_settings, ensure_writable, remove_stale_temps, Suite,
+};
 
 #[derive(Subcommand)]
 pub enum ImportCmd {
@@ -375,28 +377,10 @@ fn same_episode(have: &EpisodeReader, job: &Job) -> std::result::Result<(), Stri
     let (mut a, mut b) = (meta.info.clone(), job.info.clone());
     a.versions.clear();
     b.versions.clear();
-    let mut diffs: Vec<&str> = [
-        ("task", a.task != b.task),
-        ("cameras", a.cameras != b.cameras),
-        ("proprio", a.proprio != b.proprio),
-        ("action", a.action != b.action),
-        ("dataset", a.dataset != b.dataset),
-        ("control_hz", a.control_hz != b.control_hz),
-        ("extra", a.extra != b.extra),
-        ("num_steps", meta.num_steps as usize != job.demo.steps),
-    ]
-    .into_iter()
-    .filter(|(_, d)| *d)
-    .map(|(n, _)| n)
-    .collect();
-    if diffs.is_empty() && a != b {
-        diffs.push("metadata");
+    if meta.num_steps as usize != job.demo.steps {
+        return Err("num_steps".into());
     }
-    if diffs.is_empty() {
-        Ok(())
-    } else {
-        Err(diffs.join(", "))
-    }
+    differing_settings(&a, &b)
 }
 
 /// What the reader thread sends: one chunk of demo `job`, or the error that stopped it.

@@ -134,7 +134,7 @@ fn proprio(d: usize, t: usize, j: usize) -> f32 {
     (1000.0 + d as f64 * 100.0 + t as f64 + j as f64 / 8.0) as f32
 }
 fn action(d: usize, t: usize, j: usize) -> f32 {
-    ((d * 8 + t * 2 + j) as f64 / 256.0 - 0.5) as f32
+    (((d * 8 + t * 2 + j) % 256) as f64 / 256.0 - 0.5) as f32
 }
 
 const ROBOSUITE_PROPRIO: [&str; 9] = [
