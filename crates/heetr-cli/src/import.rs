@@ -48,8 +48,8 @@ pub struct RobomimicArgs {
     /// Task name (default: env_args.env_name of the file, e.g. Lift).
     #[arg(long)]
     pub task: Option<String>,
-    /// Rewrite episodes of this file that an earlier import wrote with other settings (cameras,
-    /// task) instead of stopping. Never touches episodes from other sources.
+    /// Rewrite episodes of this file that an earlier import wrote with other settings (e.g. other
+    /// --cameras) instead of stopping. Never touches episodes from other sources.
     #[arg(long)]
     pub overwrite: bool,
     /// Python interpreter with h5py (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
@@ -106,6 +106,12 @@ fn robomimic(args: RobomimicArgs) -> Result<()> {
     })?;
     for w in &ds.warnings {
         eprintln!("warning: {w}");
+    }
+    if ds.cameras.is_empty() {
+        eprintln!(
+            "warning: {} has no image observations (a low-dim dataset): the episodes hold proprio and actions only",
+            file.display()
+        );
     }
     if ds.demos.is_empty() {
         bail!(
