@@ -12,8 +12,8 @@
 # Budgets:
 #   tiny   1 target task (door-lock), 5 demos, 2 cells (no pretraining, HEETR), tiny model and
 #          10-step runs, 2 eval episodes of at most 40 steps: a smoke test of minutes.
-#   cpu    door-lock and box-close, 10 demos, all three methods, the small encoder, 300 pretraining
-#          and 150 fine-tuning steps at batch 8, 3 seeds, 10 eval episodes of <= 250 steps: ~2 h on 2 cores.
+#   cpu    door-lock and box-close, 10 demos, all three methods, the small encoder, 600 pretraining
+#          and 300 fine-tuning steps at batch 8, 3 seeds, 10 eval episodes of <= 250 steps: ~2 h on 2 cores.
 #   paper  5 target tasks x {5,10,25,50,75} demos x 3 methods x 10 seeds, configs/metaworld/*.toml
 #          (15 epochs pretraining, 10 epochs of 500 batches of 256 windows of length 30 at lr 5e-4
 #          per cell), 50 eval episodes: a cluster job (`--launcher slurm -- --gpus 1 ...`).
@@ -43,8 +43,11 @@ case "$LAUNCHER" in local|slurm) ;; *) echo "figure2.sh: --launcher must be loca
 OUT=${OUT:-runs/figure2-$BUDGET}
 HEETR=${HEETR:-}
 if [ -z "$HEETR" ]; then
-  cargo build -q -p heetr-cli
-  HEETR="${CARGO_TARGET_DIR:-$ROOT/target}/debug/heetr"
+  # Real budgets train in release (1.8x the dev profile's speed, docs/BENCHMARKS.md: burn's generic kernels are
+  # instantiated in our crates); the tiny smoke test reuses the dev build the tests made.
+  PROFILE=release; [ "$BUDGET" = tiny ] && PROFILE=debug
+  cargo build -q -p heetr-cli $([ "$PROFILE" = release ] && echo --release)
+  HEETR="${CARGO_TARGET_DIR:-$ROOT/target}/$PROFILE/heetr"
 fi
 PY=${HEETR_PYTHON:-$ROOT/.venv/bin/python}
 mkdir -p "$OUT"
@@ -63,7 +66,7 @@ case "$BUDGET" in
   cpu)
     TASKS='"door-lock-v3", "box-close-v3"'; DEMOS='10'; NSEEDS=${SEEDS:-3}
     METHODS='"no-pretraining", "no-video", "heetr"'; PRETRAINS="heetr no-video"
-    SFX=-tiny; PRE_STEPS=300; CELL_STEPS=150; EPISODES=10; MAX_STEPS=250
+    SFX=-tiny; PRE_STEPS=600; CELL_STEPS=300; EPISODES=10; MAX_STEPS=250
     STEPSET='"train.checkpoint_every=100", "train.validate_every=100", "train.health_every=100"' ;;
   paper)
     TASKS='"door-lock-v3", "door-unlock-v3", "hand-insert-v3", "bin-picking-v3", "box-close-v3"'

@@ -7,7 +7,7 @@
 //! an unexpected one is an error.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
@@ -24,6 +24,110 @@ pub const CONFIG_FILE: &str = "config.json";
 /// Parameter ids by tensor path: burn keys optimizer state by parameter id, so a reloaded model
 /// gets its saved ids back and a saved [`crate::Optimizer`] resumes with its moments.
 pub const IDS_FILE: &str = "param_ids.json";
+
+/// A run directory's checkpoints live in `<run>/checkpoints`: `step-NNNNNN` per kept step and
+/// `best` (lowest validation loss). The trainer writes this layout; eval and `--init` read it.
+pub const RUN_CHECKPOINTS: &str = "checkpoints";
+/// Prefix of the step checkpoints' directory names.
+pub const STEP_PREFIX: &str = "step-";
+/// The best checkpoint's directory name.
+pub const BEST: &str = "best";
+
+/// Which checkpoint of a run directory a path stands for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pick {
+    /// The newest step checkpoint (eval's default: the number a run ends with).
+    Last,
+    /// `best`; an error when the run has none.
+    Best,
+    /// `best`, else the newest step (fine-tuning's `--init`).
+    BestElseLast,
+}
+
+/// A checkpoint directory chosen from what a user gave, and how it was chosen.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Chosen {
+    /// Holds `config.json` and `model.safetensors`.
+    pub dir: PathBuf,
+    /// `final`, or `best-of-N` (N = step checkpoints the run kept), so a number selected over
+    /// checkpoints is never mistaken for a final one.
+    pub label: String,
+}
+
+/// True when `dir` holds a checkpoint (config and weights).
+pub fn is_checkpoint(dir: &Path) -> bool {
+    dir.join(CONFIG_FILE).is_file() && dir.join(WEIGHTS_FILE).is_file()
+}
+
+/// A run directory's step checkpoints (complete ones: config and weights), oldest first.
+pub fn step_checkpoints(run: &Path) -> Vec<(u64, PathBuf)> {
+    let mut v: Vec<(u64, PathBuf)> = std::fs::read_dir(run.join(RUN_CHECKPOINTS))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let n = e.file_name().to_string_lossy().to_string();
+            let step = n.strip_prefix(STEP_PREFIX)?.parse().ok()?;
+            is_checkpoint(&e.path()).then(|| (step, e.path()))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// Accepts a checkpoint directory, a file inside one, or a run directory, and picks from a run
+/// directory by `pick`. A checkpoint directory given directly is itself, labelled `final`,
+/// unless `pick` is [`Pick::Best`] and it is a run directory too.
+pub fn choose(path: &Path, pick: Pick) -> Result<Chosen> {
+    let err = |msg: String| HeetrError::Checkpoint {
+        path: path.display().to_string(),
+        msg,
+    };
+    if !path.exists() {
+        return Err(err("does not exist".into()));
+    }
+    let fin = |dir: PathBuf| Chosen {
+        dir,
+        label: "final".into(),
+    };
+    if path.is_file() {
+        let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        if !is_checkpoint(&dir) {
+            return Err(err(format!(
+                "{} is not a checkpoint directory (needs {CONFIG_FILE} and {WEIGHTS_FILE})",
+                dir.display()
+            )));
+        }
+        return Ok(fin(dir));
+    }
+    if is_checkpoint(path) && pick != Pick::Best {
+        return Ok(fin(path.to_path_buf()));
+    }
+    let ckpts = path.join(RUN_CHECKPOINTS);
+    if !ckpts.is_dir() {
+        return Err(err(format!(
+            "neither a checkpoint directory ({CONFIG_FILE} + {WEIGHTS_FILE}) nor a run directory with {RUN_CHECKPOINTS}/"
+        )));
+    }
+    let steps = step_checkpoints(path);
+    let best = ckpts.join(BEST);
+    let best = || Chosen {
+        dir: best.clone(),
+        label: format!("best-of-{}", steps.len().max(1)),
+    };
+    match pick {
+        Pick::Best | Pick::BestElseLast if is_checkpoint(&ckpts.join(BEST)) => Ok(best()),
+        Pick::Best => Err(err(format!(
+            "the run has no {RUN_CHECKPOINTS}/{BEST} (did validation ever run?)"
+        ))),
+        Pick::Last | Pick::BestElseLast => match steps.last() {
+            Some((_, p)) => Ok(fin(p.clone())),
+            None => Err(err(format!(
+                "the run has no checkpoints in {RUN_CHECKPOINTS}/ yet"
+            ))),
+        },
+    }
+}
 
 #[derive(Default)]
 struct IdCollector {
@@ -211,5 +315,62 @@ impl Heetr {
             });
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fake_checkpoint(dir: &Path) {
+        std::fs::create_dir_all(dir).unwrap();
+        std::fs::write(dir.join(CONFIG_FILE), b"{}").unwrap();
+        std::fs::write(dir.join(WEIGHTS_FILE), b"").unwrap();
+    }
+
+    #[test]
+    fn choose_picks_from_run_directories_and_names_what_it_picked() {
+        let t = tempfile::tempdir().unwrap();
+        let run = t.path();
+        let c = run.join(RUN_CHECKPOINTS);
+        fake_checkpoint(&c.join("step-000010"));
+        fake_checkpoint(&c.join("step-000020"));
+        std::fs::create_dir_all(c.join("step-000030")).unwrap(); // incomplete: skipped
+        let last = choose(run, Pick::Last).unwrap();
+        assert_eq!(
+            (last.dir, last.label.as_str()),
+            (c.join("step-000020"), "final")
+        );
+        assert_eq!(
+            choose(run, Pick::BestElseLast).unwrap().dir,
+            c.join("step-000020")
+        );
+        let e = choose(run, Pick::Best).unwrap_err().to_string();
+        assert!(e.contains("no checkpoints/best"), "{e}");
+        fake_checkpoint(&c.join(BEST));
+        let best = choose(run, Pick::Best).unwrap();
+        assert_eq!((best.dir, best.label.as_str()), (c.join(BEST), "best-of-2"));
+        assert_eq!(choose(run, Pick::BestElseLast).unwrap().dir, c.join(BEST));
+        // A checkpoint directory, or a file in one, is itself.
+        let step = c.join("step-000010");
+        assert_eq!(choose(&step, Pick::BestElseLast).unwrap().dir, step);
+        assert_eq!(
+            choose(&step.join(WEIGHTS_FILE), Pick::Last).unwrap().dir,
+            step
+        );
+    }
+
+    #[test]
+    fn choose_says_what_a_wrong_path_is() {
+        let t = tempfile::tempdir().unwrap();
+        let e = choose(&t.path().join("nope"), Pick::Last)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("does not exist"), "{e}");
+        let e = choose(t.path(), Pick::Last).unwrap_err().to_string();
+        assert!(e.contains("neither a checkpoint directory"), "{e}");
+        std::fs::create_dir_all(t.path().join(RUN_CHECKPOINTS)).unwrap();
+        let e = choose(t.path(), Pick::Last).unwrap_err().to_string();
+        assert!(e.contains("no checkpoints in checkpoints/ yet"), "{e}");
     }
 }

@@ -95,55 +95,14 @@ pub struct CheckpointRef {
     pub config_hash: String,
 }
 
-fn is_checkpoint(dir: &Path) -> bool {
-    dir.join(heetr_core::checkpoint::CONFIG_FILE).is_file()
-        && dir.join(heetr_core::checkpoint::WEIGHTS_FILE).is_file()
-}
-
 /// Accepts a checkpoint directory, a file inside one, or a run directory. For a run directory the
 /// final checkpoint is used, or with `best` the best by validation loss, labelled best-of-N
 /// (N = how many checkpoints the run kept), so nobody mistakes a selected number for a final one.
 pub fn resolve_checkpoint(path: &Path, best: bool) -> Result<CheckpointRef> {
-    let not_found = |why: &str| EvalError::Input(format!("{}: {why}", path.display()));
-    if !path.exists() {
-        return Err(not_found("does not exist"));
-    }
-    let (dir, label) = if path.is_file() {
-        let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        (dir, "final".to_string())
-    } else if is_checkpoint(path) && !best {
-        (path.to_path_buf(), "final".to_string())
-    } else {
-        let ckpts = path.join("checkpoints");
-        let mut steps: Vec<PathBuf> = std::fs::read_dir(&ckpts)
-            .map_err(|_| {
-                not_found("is neither a checkpoint (config.json + model.safetensors) nor a run directory with checkpoints/")
-            })?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| is_checkpoint(p) && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step-")))
-            .collect();
-        steps.sort();
-        if best {
-            let b = ckpts.join("best");
-            if !is_checkpoint(&b) {
-                return Err(not_found(
-                    "--best: the run has no checkpoints/best (no validation ran?)",
-                ));
-            }
-            (b, format!("best-of-{}", steps.len().max(1)))
-        } else {
-            let last = steps
-                .pop()
-                .ok_or_else(|| not_found("the run has no checkpoints yet"))?;
-            (last, "final".to_string())
-        }
-    };
-    if !is_checkpoint(&dir) {
-        return Err(EvalError::Input(format!(
-            "{}: not a checkpoint directory (needs config.json and model.safetensors)",
-            dir.display()
-        )));
-    }
+    use heetr_core::checkpoint::{choose, Pick};
+    let pick = if best { Pick::Best } else { Pick::Last };
+    let heetr_core::checkpoint::Chosen { dir, label } =
+        choose(path, pick).map_err(|e| EvalError::Input(e.to_string()))?;
     let cfg_path = dir.join(heetr_core::checkpoint::CONFIG_FILE);
     let bytes = std::fs::read(&cfg_path)
         .map_err(|e| EvalError::Input(format!("{}: {e}", cfg_path.display())))?;

@@ -70,17 +70,18 @@ impl RunDir {
 
     /// `<root>/checkpoints`.
     pub fn checkpoints(&self) -> PathBuf {
-        self.root.join("checkpoints")
+        self.root.join(heetr_core::checkpoint::RUN_CHECKPOINTS)
     }
 
     /// The directory of step `step`'s checkpoint.
     pub fn step_dir(&self, step: u64) -> PathBuf {
-        self.checkpoints().join(format!("step-{step:06}"))
+        let prefix = heetr_core::checkpoint::STEP_PREFIX;
+        self.checkpoints().join(format!("{prefix}{step:06}"))
     }
 
     /// The best checkpoint's directory.
     pub fn best_dir(&self) -> PathBuf {
-        self.checkpoints().join("best")
+        self.checkpoints().join(heetr_core::checkpoint::BEST)
     }
 
     /// True when the directory already holds a run (a resolved config).
@@ -108,7 +109,7 @@ impl RunDir {
         Ok(())
     }
 
-    /// Step checkpoints on disk, oldest first.
+    /// Resumable step checkpoints on disk (with the trainer state), oldest first.
     pub fn step_checkpoints(&self) -> Vec<(u64, PathBuf)> {
         let mut v: Vec<(u64, PathBuf)> = std::fs::read_dir(self.checkpoints())
             .into_iter()
@@ -116,7 +117,10 @@ impl RunDir {
             .flatten()
             .filter_map(|e| {
                 let n = e.file_name().to_string_lossy().to_string();
-                let s = n.strip_prefix("step-")?.parse().ok()?;
+                let s = n
+                    .strip_prefix(heetr_core::checkpoint::STEP_PREFIX)?
+                    .parse()
+                    .ok()?;
                 e.path().join(STATE).is_file().then(|| (s, e.path()))
             })
             .collect();
@@ -212,25 +216,14 @@ impl RunDir {
     }
 }
 
-/// Resolves `--init`: a checkpoint directory (holds `model.safetensors`), or a run directory
-/// (its best checkpoint, else its last).
+/// Resolves `--init`: a checkpoint directory, a file in one, or a run directory (its best
+/// checkpoint, else its last).
 pub fn resolve_init(path: &Path) -> Result<PathBuf> {
-    let weights = heetr_core::checkpoint::WEIGHTS_FILE;
-    if path.join(weights).is_file() {
-        return Ok(path.to_path_buf());
-    }
-    let run = RunDir::new(path);
-    if run.best_dir().join(weights).is_file() {
-        return Ok(run.best_dir());
-    }
-    if let Some((_, p)) = run.last_checkpoint() {
-        return Ok(p);
-    }
-    Err(TrainError::Config {
-        field: "init".into(),
-        msg: format!(
-            "{} is neither a checkpoint directory (with {weights}) nor a run directory with checkpoints",
-            path.display()
-        ),
-    })
+    use heetr_core::checkpoint::{choose, Pick};
+    choose(path, Pick::BestElseLast)
+        .map(|c| c.dir)
+        .map_err(|e| TrainError::Config {
+            field: "init".into(),
+            msg: e.to_string(),
+        })
 }
