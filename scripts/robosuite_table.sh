@@ -15,17 +15,18 @@
 #
 # Budgets:
 #   tiny   all 9 tasks, 3 demos each, 1 seed, configs/robosuite/bc-tiny.toml for 20 steps at batch
-#          8, 2 eval episodes of at most 60 steps: a smoke test of ~10-15 min on 2 CPU cores whose
-#          success rates mean nothing.
+#          8, 2 eval episodes of at most 60 steps: a smoke test of ~10 min on 2 CPU cores (9 min 52 s
+#          on the loaded development machine) whose success rates mean nothing.
 #   paper  9 tasks x 5 seeds = 45 cells, 75 demos each, configs/robosuite/bc.toml (10 epochs of 500
 #          batches of 256 windows of length 30, 2 cameras, lr 5e-4), 50 eval episodes of at most 700
 #          steps (PLEX's cap), 4 env servers per eval. A GPU-cluster job, one GPU per cell:
-#          ESTIMATE (not measured; docs/RESULTS.md, "robosuite table"): ~1.5-2 h per cell, ~70-90
+#          ESTIMATE (not measured; docs/RESULTS.md, "robosuite table"): ~1.7 h per cell, ~75
 #          GPU-hours in all (x2 either way), ~2 h of wall time with 45 GPUs, e.g.
 #            scripts/robosuite_table.sh --budget paper --launcher slurm -j 45 -- \
 #                --gpus 1 --cpus 8 --mem 32G --time 04:00:00 --requeue
-#          Collection (675 demos, ~85k env steps with 2 cameras) runs here before the submission:
-#          ~1.5 h with 1 env server; HEETR_COLLECT_WORKERS=K runs K (default 2).
+#          The trainer has no GPU backend selected yet (docs/RESULTS.md), so this waits on that.
+#          Collection (675 demos, ~90k env steps with 2 cameras) runs here before the submission:
+#          ~70 min with the default 2 env servers; HEETR_COLLECT_WORKERS=K runs K.
 # --tasks picks a subset (canonical names: Lift Stack Door PickPlaceCan PickPlaceMilk
 # PickPlaceBread PickPlaceCereal NutAssemblySquare NutAssemblyRound); --episodes overrides the
 # budget's eval episodes per seed.
