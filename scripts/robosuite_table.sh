@@ -27,6 +27,7 @@
 #          The trainer has no GPU backend selected yet (docs/RESULTS.md), so this waits on that.
 #          Collection (675 demos, ~90k env steps with 2 cameras) runs here before the submission:
 #          ~70 min with the default 2 env servers; HEETR_COLLECT_WORKERS=K runs K.
+# HEETR=PATH runs that heetr binary (default: build heetr-cli, release for paper, dev for tiny).
 # --tasks picks a subset (canonical names: Lift Stack Door PickPlaceCan PickPlaceMilk
 # PickPlaceBread PickPlaceCereal NutAssemblySquare NutAssemblyRound); --episodes overrides the
 # budget's eval episodes per seed.
@@ -52,7 +53,7 @@ while [ $# -gt 0 ]; do
       shift 2 ;;
     --table-only) TABLE_ONLY=1; shift ;;
     --) shift; EXTRA=("$@"); break ;;
-    -h|--help) sed -n 2,36p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,37p "$0"; exit 0 ;;
     *) usage "unknown argument $1" ;;
   esac
 done
@@ -73,8 +74,11 @@ done
 OUT=${OUT:-runs/robosuite-$BUDGET}
 HEETR=${HEETR:-}
 if [ -z "$HEETR" ]; then
-  cargo build -q -p heetr-cli
-  HEETR="${CARGO_TARGET_DIR:-$ROOT/target}/debug/heetr"
+  # The paper budget trains in release (1.8x the dev profile, as scripts/figure2.sh); the tiny
+  # smoke test reuses the dev build the tests made.
+  PROFILE=release; [ "$BUDGET" = tiny ] && PROFILE=debug
+  cargo build -q -p heetr-cli $([ "$PROFILE" = release ] && echo --release)
+  HEETR="${CARGO_TARGET_DIR:-$ROOT/target}/$PROFILE/heetr"
 fi
 PY=${HEETR_PYTHON:-$ROOT/.venv/bin/python}
 mkdir -p "$OUT"
