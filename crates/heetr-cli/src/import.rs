@@ -1,26 +1,13 @@
-//! `heetr import robomimic FILE --out DIR`: one MCAP episode per robomimic demo, written by
-//! heetr-data's `EpisodeWriter` (the one writer of the format), then indexed like any dataset.
-//!
-//! The HDF5 side is Python (`python -m heetr_env.robomimic`, h5py) behind heetr-env's client; a
-//! reader thread asks for bounded chunks of steps while this thread writes, so a multi-GB file
-//! streams. Mapping, resume and the directory rule: docs/IMPORT.md.
+//! `heetr import robomimic FILE --out DIR`: flags, the progress bar and the summary. The
+//! importer (reading through the Python reader, writing episodes, resume) is heetr-collect.
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::sync::mpsc;
-use std::time::Instant;
+use std::path::PathBuf;
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::Result;
 use clap::{Args, Subcommand};
-use heetr_data::{
-    CameraSpec, EpisodeInfo, EpisodeReader, EpisodeWriter, PolicyInfo, Step, VectorSpec,
-};
-use heetr_env::robomimic::{DatasetInfo, DemoChunk, DemoInfo, RobomimicReader, Selection};
-use indicatif::{ProgressBar, ProgressStyle};
+use heetr_collect::{ImportSpec, ImportSummary};
 
-use crate::collect::{
-    dataset_name, differing_settings, ensure_writable, remove_stale_temps, Suite,
-};
+use crate::progress::Bar;
 
 #[derive(Subcommand)]
 pub enum ImportCmd {
@@ -59,464 +46,52 @@ pub struct RobomimicArgs {
 
 pub fn run(cmd: ImportCmd) -> Result<()> {
     match cmd {
-        ImportCmd::Robomimic(args) => robomimic(args),
+        ImportCmd::Robomimic(a) => {
+            let spec = ImportSpec {
+                file: a.file,
+                out: a.out,
+                cameras: a.cameras,
+                filter_key: a.filter_key,
+                max_demos: a.max_demos,
+                task: a.task,
+                overwrite: a.overwrite,
+                python: a.python,
+            };
+            let summary = heetr_collect::import_robomimic(&spec, &Bar::new("demos"))?;
+            print(&summary);
+            Ok(())
+        }
     }
 }
 
-/// `extra` keys that tie an episode to its source demo.
-const SOURCE_FILE: &str = "source_file";
-const SOURCE_DEMO: &str = "source_demo";
-
-/// One demo to write.
-struct Job {
-    demo: DemoInfo,
-    path: PathBuf,
-    info: EpisodeInfo,
-}
-
-fn robomimic(args: RobomimicArgs) -> Result<()> {
-    let file = &args.file;
-    if !file.is_file() {
-        bail!(
-            "{}: {}; pass the path of a robomimic .hdf5 dataset (e.g. lift/ph/image.hdf5)",
-            file.display(),
-            if file.exists() {
-                "is not a file"
-            } else {
-                "no such file"
-            }
-        );
-    }
-    let file = file
-        .canonicalize()
-        .with_context(|| format!("cannot resolve {}", file.display()))?;
-    let input_bytes = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0);
-    let python = heetr_env::python::discover(args.python.as_deref())?;
-    let mut reader = RobomimicReader::spawn(&python, &file)?;
-    let cameras: Vec<String> = args
-        .cameras
-        .iter()
-        .map(|c| c.trim().to_string())
-        .filter(|c| !c.is_empty())
-        .collect();
-    let ds = reader.open(&Selection {
-        cameras: (!cameras.is_empty()).then_some(cameras),
-        filter_key: args.filter_key.clone(),
-        max_demos: args.max_demos,
-    })?;
-    for w in &ds.warnings {
-        eprintln!("warning: {w}");
-    }
-    if ds.cameras.is_empty() {
-        eprintln!(
-            "warning: {} has no image observations (a low-dim dataset): the episodes hold proprio and actions only",
-            file.display()
-        );
-    }
-    if ds.demos.is_empty() {
-        bail!(
-            "{}: nothing to import ({} of {} demos selected{})",
-            file.display(),
-            ds.demos.len(),
-            ds.total_demos,
-            match (&args.filter_key, args.max_demos) {
-                (Some(k), _) => format!(" by --filter-key {k}"),
-                (None, Some(n)) => format!(" by --max-demos {n}"),
-                _ => String::new(),
-            }
-        );
-    }
-    let task = match (&args.task, &ds.env_name) {
-        (Some(t), _) => t.trim().to_string(),
-        (None, Some(t)) => t.clone(),
-        (None, None) => bail!(
-            "{}: /data has no env_args.env_name to name the task; pass --task NAME (e.g. Lift)",
-            file.display()
-        ),
-    };
-    ensure_writable(&args.out)?;
-    let jobs = plan(&args, &ds, &file, &task, reader.hello())?;
-    let (todo, done) = triage(&args, &file, jobs)?;
-
-    let bar = ProgressBar::new((todo.len() + done) as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} demos  {per_sec}  ETA {eta}  {msg}",
-        )
-        .expect("valid template"),
-    );
-    bar.inc(done as u64);
-    let started = Instant::now();
-    let written = write_all(reader, &ds, &todo, &bar);
-    bar.finish_and_clear();
-    let (steps, bytes) = written.with_context(|| {
-        format!(
-            "importing {} into {}; episodes already written stay valid, rerun to resume",
-            file.display(),
-            args.out.display()
-        )
-    })?;
-    let secs = started.elapsed().as_secs_f64();
-    let (dataset, _) = heetr_data::Dataset::open_reporting(&args.out, true)
-        .with_context(|| format!("indexing {}", args.out.display()))?;
+fn print(s: &ImportSummary) {
     println!(
-        "{}: {} episodes ({} already there) of task {task} from {}; {} cameras [{}], wrote {steps} steps, {:.1} MB",
-        args.out.display(),
-        dataset.len(),
-        done,
-        file.display(),
-        ds.cameras.len(),
-        ds.cameras
+        "{}: {} episodes ({} already there) of task {} from {}; {} cameras [{}], wrote {} steps, {:.1} MB",
+        s.out.display(),
+        s.episodes,
+        s.already_there,
+        s.task,
+        s.file.display(),
+        s.cameras.len(),
+        s.cameras
             .iter()
             .map(|c| format!("{} {}x{}", c.name, c.height, c.width))
             .collect::<Vec<_>>()
             .join(", "),
-        bytes as f64 / 1e6
+        s.steps,
+        s.bytes as f64 / 1e6
     );
-    if !todo.is_empty() && secs > 0.0 {
+    if s.imported > 0 && s.secs > 0.0 {
         // input rate over the demos actually read (skipped ones cost nothing)
-        let share = todo.len() as f64 / ds.demos.len() as f64;
+        let share = s.imported as f64 / s.selected as f64;
         println!(
-            "imported {} demos in {secs:.1} s: {:.2} demos/s, {:.1} steps/s, {:.1} MB/s of HDF5",
-            todo.len(),
-            todo.len() as f64 / secs,
-            steps as f64 / secs,
-            input_bytes as f64 * share / 1e6 / secs
+            "imported {} demos in {:.1} s: {:.2} demos/s, {:.1} steps/s, {:.1} MB/s of HDF5",
+            s.imported,
+            s.secs,
+            s.imported as f64 / s.secs,
+            s.steps as f64 / s.secs,
+            s.file_bytes as f64 * share / 1e6 / s.secs
         );
     }
-    println!("dropped: {}", ds.dropped.join(", "));
-    Ok(())
-}
-
-/// Episode file names sort like robomimic's integer order (`demo_2` before `demo_10`).
-fn episode_stem(task: &str, demo: &str) -> String {
-    let task: String = task
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    match demo
-        .strip_prefix("demo_")
-        .and_then(|n| n.parse::<u64>().ok())
-    {
-        Some(n) => format!("{task}_demo_{n:05}"),
-        None => format!("{task}_{demo}"),
-    }
-}
-
-fn plan(
-    args: &RobomimicArgs,
-    ds: &DatasetInfo,
-    file: &Path,
-    task: &str,
-    hello: &heetr_env::Hello,
-) -> Result<Vec<Job>> {
-    let suite = Suite::Robosuite;
-    let names = |n: &[&str]| VectorSpec {
-        names: n.iter().map(|s| s.to_string()).collect(),
-    };
-    let cameras: Vec<CameraSpec> = ds
-        .cameras
-        .iter()
-        .map(|c| CameraSpec {
-            name: c.name.clone(),
-            role: suite.camera_role(&c.name),
-            height: c.height,
-            width: c.width,
-        })
-        .collect();
-    let mut versions: BTreeMap<String, String> = ds.versions.clone();
-    versions.insert("python".into(), hello.python.clone());
-    versions.insert("heetr".into(), env!("CARGO_PKG_VERSION").into());
-    if let Some(v) = &ds.env_version {
-        versions.insert("robosuite".into(), v.clone());
-    }
-    let dataset = dataset_name(&args.out);
-    let mut jobs = Vec::with_capacity(ds.demos.len());
-    for d in &ds.demos {
-        let stem = episode_stem(task, &d.name);
-        let mut extra = BTreeMap::new();
-        extra.insert(SOURCE_FILE.into(), file.display().to_string());
-        extra.insert(SOURCE_DEMO.into(), d.name.clone());
-        extra.insert("filter_keys".into(), d.filter_keys.join(","));
-        if let Some(n) = &ds.env_name {
-            extra.insert("env_name".into(), n.clone());
-        }
-        if let Some(c) = &ds.controller {
-            extra.insert("controller".into(), c.clone());
-        }
-        extra.insert("image_convention".into(), "upright".into());
-        if !d.proprio_missing.is_empty() {
-            extra.insert("proprio_missing".into(), d.proprio_missing.join(","));
-        }
-        let info = EpisodeInfo {
-            episode_id: stem.clone(),
-            dataset: dataset.clone(),
-            source: "robomimic".into(),
-            task: task.to_string(),
-            variation: None,
-            control_hz: ds.control_freq,
-            cameras: cameras.clone(),
-            proprio: d.proprio.then(|| names(suite.proprio_names())),
-            action: Some(names(suite.action_names())),
-            seed: 0,
-            // robomimic files do not say who made the demos (ph/mh: humans, mg: a policy)
-            policy: PolicyInfo {
-                kind: "unknown".into(),
-                noise: 0.0,
-            },
-            versions: versions.clone(),
-            extra,
-        };
-        jobs.push(Job {
-            demo: d.clone(),
-            path: args.out.join(format!("{stem}.mcap")),
-            info,
-        });
-    }
-    Ok(jobs)
-}
-
-/// Which jobs still need writing, and how many are already on disk. Episodes of other sources
-/// in the directory are an error: one dataset directory holds one import.
-fn triage(args: &RobomimicArgs, file: &Path, jobs: Vec<Job>) -> Result<(Vec<Job>, usize)> {
-    let file_s = file.display().to_string();
-    let planned: BTreeMap<PathBuf, usize> = jobs
-        .iter()
-        .enumerate()
-        .map(|(i, j)| (j.path.clone(), i))
-        .collect();
-    let mut present: Vec<Option<EpisodeReader>> = (0..jobs.len()).map(|_| None).collect();
-    let mut foreign = Vec::new();
-    let mut others_of_file = 0usize;
-    let entries = std::fs::read_dir(&args.out)
-        .with_context(|| format!("cannot list {} (--out)", args.out.display()))?;
-    let mut paths: Vec<PathBuf> = entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| {
-            p.extension().is_some_and(|x| x == "mcap")
-                && !p
-                    .file_name()
-                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
-        })
-        .collect();
-    paths.sort();
-    for p in paths {
-        let name = p
-            .file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .to_string();
-        match EpisodeReader::open(&p) {
-            Ok(r) => {
-                let info = &r.meta().info;
-                let ours = info.source == "robomimic"
-                    && info.extra.get(SOURCE_FILE).map(String::as_str) == Some(file_s.as_str());
-                if !ours {
-                    let from = match info.extra.get(SOURCE_FILE) {
-                        Some(f) => format!("source {} file {f}", info.source),
-                        None => format!("source {}", info.source),
-                    };
-                    foreign.push(format!("{name} ({from})"));
-                } else if let Some(&i) = planned.get(&p) {
-                    present[i] = Some(r);
-                } else {
-                    others_of_file += 1;
-                }
-            }
-            Err(e) if planned.contains_key(&p) => {
-                tracing::warn!(
-                    "{}: not a valid episode ({e}); importing it again",
-                    p.display()
-                );
-            }
-            Err(e) => foreign.push(format!("{name} (unreadable: {e})")),
-        }
-    }
-    if !foreign.is_empty() {
-        bail!(
-            "{} already holds {} episode file(s) that are not from {}, e.g. {}; a dataset directory holds one import: use a new --out",
-            args.out.display(),
-            foreign.len(),
-            file.display(),
-            foreign[0]
-        );
-    }
-    if others_of_file > 0 {
-        eprintln!(
-            "warning: {} holds {others_of_file} more episode(s) of {} from an earlier import with another selection (--filter-key, --max-demos, --task); they are kept",
-            args.out.display(),
-            file.display()
-        );
-    }
-    let mut todo = Vec::new();
-    let mut done = 0usize;
-    for (job, have) in jobs.into_iter().zip(present) {
-        let Some(have) = have else {
-            todo.push(job);
-            continue;
-        };
-        match same_episode(&have, &job) {
-            Ok(()) => done += 1,
-            Err(_) if args.overwrite => todo.push(job),
-            Err(diff) => bail!(
-                "{} was imported from {} {} with other settings ({diff} differ); pass --overwrite to import it again, or use a new --out",
-                job.path.display(),
-                file.display(),
-                job.demo.name
-            ),
-        }
-    }
-    Ok((todo, done))
-}
-
-/// Does an episode on disk hold exactly what this job would write? Versions are outputs, not
-/// settings, and are not compared.
-fn same_episode(have: &EpisodeReader, job: &Job) -> std::result::Result<(), String> {
-    let meta = have.meta();
-    let (mut a, mut b) = (meta.info.clone(), job.info.clone());
-    a.versions.clear();
-    b.versions.clear();
-    if meta.num_steps as usize != job.demo.steps {
-        return Err("num_steps".into());
-    }
-    differing_settings(&a, &b)
-}
-
-/// What the reader thread sends: one chunk of demo `job`, or the error that stopped it.
-type Chunk = std::result::Result<(usize, DemoChunk), heetr_env::robomimic::RobomimicError>;
-
-/// Read on a thread, write here: the reader fetches the next chunk while this thread compresses.
-/// Returns (steps, bytes) written.
-fn write_all(
-    mut reader: RobomimicReader,
-    ds: &DatasetInfo,
-    jobs: &[Job],
-    bar: &ProgressBar,
-) -> Result<(u64, u64)> {
-    let per_chunk = ds.steps_per_chunk();
-    let demos: Vec<DemoInfo> = jobs.iter().map(|j| j.demo.clone()).collect();
-    let (tx, rx) = mpsc::sync_channel::<Chunk>(2);
-    let handle = std::thread::Builder::new()
-        .name("robomimic-reader".into())
-        .spawn(move || {
-            'demos: for (i, d) in demos.iter().enumerate() {
-                let mut start = 0;
-                while start < d.steps {
-                    let stop = (start + per_chunk).min(d.steps);
-                    let chunk = reader.read(d, start, stop, stop == d.steps);
-                    let failed = chunk.is_err();
-                    if tx.send(chunk.map(|c| (i, c))).is_err() || failed {
-                        break 'demos; // the writer stopped, or the reader failed
-                    }
-                    start = stop;
-                }
-            }
-            let _ = reader.close();
-        })
-        .expect("spawn reader thread");
-
-    let result = (|| -> Result<(u64, u64)> {
-        let (mut steps, mut bytes) = (0u64, 0u64);
-        for (i, job) in jobs.iter().enumerate() {
-            remove_stale_temps(&job.path);
-            let mut writer = EpisodeWriter::create(&job.path, job.info.clone())?;
-            let mut got = 0usize;
-            while got < job.demo.steps {
-                let (j, chunk) = rx
-                    .recv()
-                    .map_err(|_| anyhow!("the robomimic reader thread stopped"))??;
-                if j != i || chunk.start != got {
-                    bail!(
-                        "reader out of order: got demo #{j} step {}, expected #{i} step {got}",
-                        chunk.start
-                    );
-                }
-                push_chunk(&mut writer, &chunk)?;
-                if let Some(goal) = &chunk.goal {
-                    for (cam, img) in goal.iter().enumerate() {
-                        writer.set_goal(cam, img)?;
-                    }
-                }
-                got = chunk.stop;
-            }
-            // robomimic's first success is a transition t: the state after it is our step t + 1
-            let first = job
-                .demo
-                .first_success
-                .map(|t| t as u32 + 1)
-                .filter(|&s| (s as usize) < job.demo.steps);
-            writer
-                .finish(job.demo.success, first)
-                .with_context(|| format!("writing {}", job.path.display()))?;
-            steps += job.demo.steps as u64;
-            bytes += std::fs::metadata(&job.path).map(|m| m.len()).unwrap_or(0);
-            bar.inc(1);
-            bar.set_message(format!("{steps} steps"));
-        }
-        Ok((steps, bytes))
-    })();
-    drop(rx); // unblocks the reader thread if the writer stopped early
-    let _ = handle.join();
-    result
-}
-
-fn push_chunk(writer: &mut EpisodeWriter, c: &DemoChunk) -> Result<()> {
-    let frame: Vec<usize> = c
-        .images
-        .iter()
-        .map(|im| im.len() / c.len().max(1))
-        .collect();
-    for k in 0..c.len() {
-        let images: Vec<&[u8]> = c
-            .images
-            .iter()
-            .zip(&frame)
-            .map(|(im, &n)| &im[k * n..(k + 1) * n])
-            .collect();
-        writer.push(Step {
-            images: &images,
-            proprio: c.proprio.as_ref().map(|p| {
-                &p[k * heetr_env::robomimic::PROPRIO_DIM..][..heetr_env::robomimic::PROPRIO_DIM]
-            }),
-            action: Some(
-                &c.actions[k * heetr_env::robomimic::ACTION_DIM..]
-                    [..heetr_env::robomimic::ACTION_DIM],
-            ),
-        })?;
-    }
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn episode_names_sort_in_robomimic_order() {
-        let mut names: Vec<String> = ["demo_10", "demo_2", "demo_0", "demo_100000"]
-            .iter()
-            .map(|d| episode_stem("Lift", d))
-            .collect();
-        names.sort();
-        assert_eq!(
-            names,
-            [
-                "Lift_demo_00000",
-                "Lift_demo_00002",
-                "Lift_demo_00010",
-                "Lift_demo_100000"
-            ]
-        );
-        assert_eq!(
-            episode_stem("Pick Place", "demo_3"),
-            "Pick_Place_demo_00003"
-        );
-    }
+    println!("dropped: {}", s.dropped.join(", "));
 }

@@ -5,6 +5,7 @@ mod collect;
 mod data;
 mod eval;
 mod import;
+mod progress;
 mod sweep;
 mod train;
 

@@ -1,0 +1,82 @@
+//! `collect`: check the command, start the servers, plan, roll out; `index`: the manifests.
+
+use std::path::Path;
+use std::time::Instant;
+
+use heetr_env::{EnvClient, EnvPool, ServerConfig};
+
+use crate::error::{CollectError, Result};
+use crate::output::ensure_writable;
+use crate::plan::{self, Plan};
+use crate::settings::{parse_modalities, settings, CollectSpec, Settings};
+use crate::suite::Suite;
+use crate::summary::Summary;
+use crate::{worker, Progress};
+
+/// Roll the scripted experts out and write the episodes. Every check that needs no server comes
+/// first. A failed rollout stops the run and comes back as [`Summary::error`] (with what was
+/// done); the datasets are then not indexed. Index them with [`index`] otherwise.
+pub fn collect(spec: &CollectSpec, progress: &dyn Progress) -> Result<Summary> {
+    plan::check_tasks(spec)?;
+    let modalities = parse_modalities(&spec.modalities)?;
+    let settings = settings(spec)?;
+    let (cfg, mut first) = first_server(spec.python.as_deref())?;
+    let plans = match spec.suite {
+        Suite::Metaworld => plan::metaworld(&mut first, spec, modalities)?,
+        Suite::Robosuite => plan::robosuite(&mut first, spec, modalities, &settings)?,
+    };
+    execute(cfg, first, spec.workers, &plans, &settings, progress)
+}
+
+fn first_server(python: Option<&Path>) -> Result<(ServerConfig, EnvClient)> {
+    let python = heetr_env::python::discover(python)?;
+    let mut cfg = ServerConfig::new(python);
+    cfg.probe_gl = true;
+    let first = EnvClient::spawn(&cfg).map_err(CollectError::StartServer)?;
+    Ok((cfg, first))
+}
+
+/// Start the other servers and roll everything out.
+fn execute(
+    cfg: ServerConfig,
+    first: EnvClient,
+    workers: usize,
+    plans: &[Plan],
+    settings: &Settings,
+    progress: &dyn Progress,
+) -> Result<Summary> {
+    let plans = plans.to_vec();
+    for p in &plans {
+        ensure_writable(&p.dir)?;
+    }
+
+    // The other K-1 servers, started in parallel.
+    let mut clients = vec![first];
+    if workers > 1 {
+        clients.extend(
+            EnvPool::spawn(&cfg, workers - 1)
+                .map_err(CollectError::StartServers)?
+                .into_clients(),
+        );
+    }
+    let started = Instant::now();
+    let mut summary = worker::collect(clients, &plans, settings, progress)?;
+    summary.secs = started.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+/// Write the manifest of each dataset that holds episodes.
+pub fn index(summary: &Summary) -> Result<()> {
+    for d in &summary.datasets {
+        if d.tasks.iter().all(|t| t.kept == 0) {
+            continue; // nothing to index
+        }
+        heetr_data::dataset::Dataset::open_reporting(&d.dir, true).map_err(|source| {
+            CollectError::Index {
+                dir: d.dir.clone(),
+                source,
+            }
+        })?;
+    }
+    Ok(())
+}

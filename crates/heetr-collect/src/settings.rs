@@ -1,0 +1,158 @@
+use std::path::PathBuf;
+
+use heetr_data::Modality;
+use heetr_env::Split;
+
+use crate::error::{CollectError, Result};
+use crate::output::ensure_writable;
+use crate::plan::Preset;
+use crate::suite::Suite;
+
+const METAWORLD_HORIZON: u32 = 500;
+/// Longest robosuite episode `heetr collect robosuite` accepts (the default is PLEX's 700).
+const ROBOSUITE_MAX_STEPS: u32 = 10_000;
+
+/// One `heetr collect` command as plain values (the CLI fills it from its flags). [`crate::collect`]
+/// checks it before any server starts; the messages name the flags.
+#[derive(Debug, Clone)]
+pub struct CollectSpec {
+    pub suite: Suite,
+    /// Tasks as written (`door-lock` or `door-lock-v3`; robosuite names case-insensitive).
+    pub tasks: Vec<String>,
+    /// All tasks of a benchmark the server lists (`ml45-train`, `paper`, ...), before `tasks`.
+    pub benchmark: Option<String>,
+    /// Meta-World only: the paper's datasets instead of `tasks`/`episodes`/`modalities`; implies
+    /// `only_successful`.
+    pub preset: Option<Preset>,
+    /// Episodes per task (kept episodes: successes only with `only_successful`).
+    pub episodes: u32,
+    /// Recorded modalities, comma separated: video, proprio, action.
+    pub modalities: String,
+    /// Gaussian action noise, std = noise x action range, clipped to the action box.
+    pub noise: f64,
+    pub cameras: Vec<String>,
+    /// Square image size in pixels.
+    pub resolution: u32,
+    /// Seed of the action noise (and recorded in every episode).
+    pub seed: u64,
+    /// Env servers running in parallel.
+    pub workers: usize,
+    /// Output dataset directory (with a preset: the parent of its datasets).
+    pub out: PathBuf,
+    pub only_successful: bool,
+    /// Stop an episode once success has held for this many consecutive steps.
+    pub success_hold: u32,
+    /// Stop an episode after this many actions.
+    pub max_steps: u32,
+    pub split: Split,
+    /// Interpreter of the env server (default: `heetr_env::python::discover`'s search).
+    pub python: Option<PathBuf>,
+}
+
+/// What every rollout of a command shares, checked.
+#[derive(Debug, Clone)]
+pub(crate) struct Settings {
+    pub(crate) suite: Suite,
+    pub(crate) cameras: Vec<String>,
+    pub(crate) resolution: u32,
+    pub(crate) noise: f64,
+    pub(crate) seed: u64,
+    pub(crate) split: Split,
+    pub(crate) only_successful: bool,
+    pub(crate) success_hold: u32,
+    pub(crate) max_steps: u32,
+}
+
+pub(crate) fn parse_modalities(s: &str) -> Result<Vec<Modality>> {
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let m = Modality::parse(part).ok_or_else(|| {
+            CollectError::Input(format!("unknown modality `{part}` in --modalities; use a comma-separated subset of video, proprio, action"))
+        })?;
+        if !out.contains(&m) {
+            out.push(m);
+        }
+    }
+    if out.is_empty() {
+        return Err(CollectError::Input(
+            "--modalities is empty; use a comma-separated subset of video, proprio, action".into(),
+        ));
+    }
+    Ok(out)
+}
+
+/// The flags both suites share, checked the same way.
+pub(crate) fn settings(c: &CollectSpec) -> Result<Settings> {
+    let bad = |msg: String| Err(CollectError::Input(msg));
+    let horizon = match c.suite {
+        Suite::Metaworld => METAWORLD_HORIZON,
+        Suite::Robosuite => ROBOSUITE_MAX_STEPS,
+    };
+    if c.max_steps == 0 || c.max_steps > horizon {
+        return bad(format!(
+            "--max-steps {} is out of range: {} episodes have 1..={horizon} steps",
+            c.max_steps,
+            c.suite.label()
+        ));
+    }
+    if c.resolution == 0 || c.resolution > 480 {
+        return bad(format!(
+            "--resolution {} is out of range 1..=480",
+            c.resolution
+        ));
+    }
+    if !(c.noise.is_finite() && c.noise >= 0.0) {
+        return bad(format!("--noise {} must be a non-negative number", c.noise));
+    }
+    if c.workers == 0 {
+        return bad("--workers must be at least 1".into());
+    }
+    let cameras: Vec<String> = c
+        .cameras
+        .iter()
+        .map(|c| c.trim().to_string())
+        .filter(|c| !c.is_empty())
+        .collect();
+    if cameras.is_empty() {
+        return bad(format!(
+            "--camera is empty; name at least one camera, e.g. {}",
+            c.suite.default_camera()
+        ));
+    }
+    // Fail on an unusable output directory before starting any server.
+    ensure_writable(&c.out)?;
+    Ok(Settings {
+        suite: c.suite,
+        cameras,
+        resolution: c.resolution,
+        noise: c.noise,
+        seed: c.seed,
+        split: c.split,
+        // the preset's datasets are successes only
+        only_successful: c.only_successful || c.preset.is_some(),
+        success_hold: c.success_hold.max(1),
+        max_steps: c.max_steps,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn modalities_parse() {
+        assert_eq!(parse_modalities("video").unwrap(), vec![Modality::Video]);
+        assert_eq!(
+            parse_modalities("video, proprio,action,video")
+                .unwrap()
+                .len(),
+            3
+        );
+        let e = parse_modalities("video,depth").unwrap_err().to_string();
+        assert!(
+            e.contains("`depth`") && e.contains("video, proprio, action"),
+            "{e}"
+        );
+        assert!(parse_modalities(",").is_err());
+    }
+}
