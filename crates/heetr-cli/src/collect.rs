@@ -32,6 +32,32 @@ pub enum SplitArg {
     Test,
 }
 
+/// The flags both suites share, with the same defaults and help.
+#[derive(Args, Debug, Clone)]
+pub struct CommonArgs {
+    /// Square image size in pixels.
+    #[arg(long, default_value_t = 84)]
+    pub resolution: u32,
+    /// Seed of the action noise (and recorded in every episode).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Env servers running in parallel.
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
+    /// Keep only successful episodes; failures do not count against --episodes.
+    #[arg(long)]
+    pub only_successful: bool,
+    /// Stop an episode once success has held for this many consecutive steps.
+    #[arg(long, default_value_t = 10)]
+    pub success_hold: u32,
+    /// Variation split. Collection uses `train`; `test` variations are held out for evaluation.
+    #[arg(long, value_enum, default_value_t = SplitArg::Train)]
+    pub split: SplitArg,
+    /// Python interpreter of the env server (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+}
+
 #[derive(Args, Debug, Clone)]
 pub struct MetaworldArgs {
     /// Tasks, comma separated (`door-lock` or `door-lock-v3`).
@@ -57,35 +83,16 @@ pub struct MetaworldArgs {
     /// Cameras, comma separated (corner, corner2, corner3, corner4, topview, behindGripper, gripperPOV).
     #[arg(long, value_delimiter = ',', default_value = "corner")]
     pub camera: Vec<String>,
-    /// Square image size in pixels.
-    #[arg(long, default_value_t = 84)]
-    pub resolution: u32,
-    /// Seed of the action noise (and recorded in every episode).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Env servers running in parallel.
-    #[arg(long, default_value_t = 1)]
-    pub workers: usize,
     /// Output dataset directory (with --preset: the parent of the three datasets).
     #[arg(long)]
     pub out: PathBuf,
-    /// Keep only successful episodes; failures do not count against --episodes.
-    #[arg(long)]
-    pub only_successful: bool,
-    /// Stop an episode once success has held for this many consecutive steps.
-    #[arg(long, default_value_t = 10)]
-    pub success_hold: u32,
     /// Stop an episode after this many actions (Meta-World's horizon is 500).
     #[arg(long, default_value_t = 500)]
     pub max_steps: u32,
-    /// Variation split. Collection uses `train`; `test` variations are held out for evaluation.
-    #[arg(long, value_enum, default_value_t = SplitArg::Train)]
-    pub split: SplitArg,
     #[arg(long, value_enum)]
     pub preset: Option<Preset>,
-    /// Python interpreter of the env server (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
-    #[arg(long)]
-    pub python: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -114,40 +121,17 @@ pub struct RobosuiteArgs {
         default_value = "agentview"
     )]
     pub camera: Vec<String>,
-    /// Square image size in pixels.
-    #[arg(long, default_value_t = 84)]
-    pub resolution: u32,
-    /// Seed of the action noise (and recorded in every episode).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Env servers running in parallel.
-    #[arg(long, default_value_t = 1)]
-    pub workers: usize,
     /// Output dataset directory.
     #[arg(long)]
     pub out: PathBuf,
-    /// Keep only successful episodes; failures do not count against --episodes.
-    #[arg(long)]
-    pub only_successful: bool,
-    /// Stop an episode once success has held for this many consecutive steps.
-    #[arg(long, default_value_t = 10)]
-    pub success_hold: u32,
     /// Stop an episode after this many actions (PLEX caps robosuite episodes at 700).
     #[arg(long, default_value_t = 700)]
     pub max_steps: u32,
-    /// Variation split. Collection uses `train`; `test` variations are held out for evaluation.
-    #[arg(long, value_enum, default_value_t = SplitArg::Train)]
-    pub split: SplitArg,
-    /// Python interpreter of the env server (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
-    #[arg(long)]
-    pub python: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 pub fn run(cmd: CollectCmd) -> Result<()> {
-    let split = |s: SplitArg| match s {
-        SplitArg::Train => Split::Train,
-        SplitArg::Test => Split::Test,
-    };
     let spec = match cmd {
         CollectCmd::Metaworld(a) => CollectSpec {
             suite: Suite::Metaworld,
@@ -160,34 +144,20 @@ pub fn run(cmd: CollectCmd) -> Result<()> {
             modalities: a.modalities,
             noise: a.noise,
             cameras: a.camera,
-            resolution: a.resolution,
-            seed: a.seed,
-            workers: a.workers,
             out: a.out,
-            only_successful: a.only_successful,
-            success_hold: a.success_hold,
             max_steps: a.max_steps,
-            split: split(a.split),
-            python: a.python,
+            ..common(Suite::Metaworld, a.common)
         },
         CollectCmd::Robosuite(a) => CollectSpec {
-            suite: Suite::Robosuite,
             tasks: a.tasks,
             benchmark: a.benchmark,
-            preset: None,
             episodes: a.episodes,
             modalities: a.modalities,
             noise: a.noise,
             cameras: a.camera,
-            resolution: a.resolution,
-            seed: a.seed,
-            workers: a.workers,
             out: a.out,
-            only_successful: a.only_successful,
-            success_hold: a.success_hold,
             max_steps: a.max_steps,
-            split: split(a.split),
-            python: a.python,
+            ..common(Suite::Robosuite, a.common)
         },
     };
     let bar = Bar::new("episodes");
@@ -201,6 +171,32 @@ pub fn run(cmd: CollectCmd) -> Result<()> {
         eprintln!("warning: {s}");
     }
     Ok(())
+}
+
+/// A spec with the shared flags filled in and the suite-specific ones at neutral values.
+fn common(suite: Suite, c: CommonArgs) -> CollectSpec {
+    CollectSpec {
+        suite,
+        tasks: Vec::new(),
+        benchmark: None,
+        preset: None,
+        episodes: 0,
+        modalities: String::new(),
+        noise: 0.0,
+        cameras: Vec::new(),
+        resolution: c.resolution,
+        seed: c.seed,
+        workers: c.workers,
+        out: PathBuf::new(),
+        only_successful: c.only_successful,
+        success_hold: c.success_hold,
+        max_steps: 0,
+        split: match c.split {
+            SplitArg::Train => Split::Train,
+            SplitArg::Test => Split::Test,
+        },
+        python: c.python,
+    }
 }
 
 fn print(summary: &Summary) {
