@@ -69,10 +69,13 @@ fn main() {
     }
 }
 
-/// Exit 1 for "the data has problems" (validate), 2 for everything else.
+/// Exit 1 for "the data has problems" (validate), 128 + N for a training run that a signal
+/// stopped after checkpointing, 2 for everything else.
 fn exit_code(err: &anyhow::Error) -> i32 {
     if err.downcast_ref::<data::ProblemsFound>().is_some() {
         1
+    } else if let Some(train::Stopped(_, code)) = err.downcast_ref() {
+        *code
     } else {
         2
     }

@@ -2,6 +2,8 @@
 //! heetr-train. Everything else (config, checks, the loop, the run directory) lives there.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
 
 use anyhow::{bail, Result};
 use clap::Args;
@@ -39,7 +41,30 @@ pub struct FinetuneArgs {
 
 struct Bar {
     bar: ProgressBar,
+    signal: Arc<AtomicUsize>,
 }
+
+/// SIGTERM (Slurm preemption or time limit, `scancel`) and SIGINT (Ctrl-C) ask the run to
+/// checkpoint at the end of the current step and stop; a second one exits at once. Returns the
+/// number of the signal received, 0 while none.
+fn stop_on_signals() -> Arc<AtomicUsize> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let got = Arc::new(AtomicUsize::new(0));
+    let seen = Arc::new(AtomicBool::new(false));
+    for sig in [SIGTERM, SIGINT] {
+        // Registration fails only for forbidden signals; these two are not, and without the
+        // handler the default (exit) still applies.
+        let _ = signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, seen.clone());
+        let _ = signal_hook::flag::register(sig, seen.clone());
+        let _ = signal_hook::flag::register_usize(sig, got.clone(), sig as usize);
+    }
+    got
+}
+
+/// The exit status of a run stopped by a signal: 128 + its number, as the shell reports it.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Stopped(pub String, pub i32);
 
 impl Observer for Bar {
     fn start(&mut self, total: u64, from: u64) {
@@ -56,6 +81,9 @@ impl Observer for Bar {
     }
     fn message(&mut self, msg: &str) {
         self.bar.println(msg);
+    }
+    fn should_stop(&mut self) -> bool {
+        self.signal.load(Ordering::Relaxed) != 0
     }
 }
 
@@ -110,10 +138,20 @@ fn run(mode: Mode, a: TrainArgs, init: Option<PathBuf>) -> Result<()> {
             s => format!(", resuming after step {s}"),
         }
     );
-    let mut obs = Bar { bar: bar.clone() };
+    let signal = stop_on_signals();
+    let mut obs = Bar {
+        bar: bar.clone(),
+        signal: signal.clone(),
+    };
     let res = run.train(&mut obs);
     bar.finish_and_clear();
-    let s = res?;
+    let s = match res {
+        Err(e @ heetr_train::TrainError::Interrupted { .. }) => {
+            let sig = signal.load(Ordering::Relaxed) as i32;
+            return Err(Stopped(e.to_string(), 128 + sig).into());
+        }
+        r => r?,
+    };
     println!(
         "done: {} steps ({} in this process) in {}",
         s.steps,

@@ -136,3 +136,57 @@ fn tiny_pretrain_then_finetune_then_resume() {
         "{resolved}"
     );
 }
+
+#[test]
+fn sigterm_checkpoints_then_exits_143_and_resume_finishes() {
+    let dir = tempfile::tempdir().unwrap();
+    metaworld_standin(dir.path());
+    let cfg = repo().join("configs/figure2/scratch-tiny.toml");
+    let sets = [
+        "datasets.0.path=data/metaworld/target",
+        "train.batch_size=2",
+        "train.steps=40",
+        "train.checkpoint_every=40",
+    ];
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_heetr"));
+    cmd.current_dir(dir.path()).args([
+        "pretrain",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        "run",
+    ]);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    let mut child = cmd.stderr(std::process::Stdio::piped()).spawn().unwrap();
+    // As Slurm does at preemption: SIGTERM once training is under way.
+    let metrics = dir.path().join("run/metrics.jsonl");
+    let t0 = std::time::Instant::now();
+    while !std::fs::read_to_string(&metrics).is_ok_and(|m| m.contains("\"kind\":\"train\"")) {
+        if child.try_wait().unwrap().is_some() {
+            let o = child.wait_with_output().unwrap();
+            panic!("ended before the signal: {}", stderr(&o));
+        }
+        assert!(t0.elapsed().as_secs() < 300, "no step in 300 s");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let kill = format!("kill -TERM {}", child.id());
+    assert!(Command::new("sh")
+        .args(["-c", &kill])
+        .status()
+        .unwrap()
+        .success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(143), "{}", stderr(&o));
+    assert!(stderr(&o).contains("on request") && stderr(&o).contains("--resume"));
+    let kept: Vec<_> = std::fs::read_dir(dir.path().join("run/checkpoints"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().join("state.json").is_file())
+        .collect();
+    assert_eq!(kept.len(), 1, "one checkpoint, at the step the signal came");
+    let o = heetr(dir.path(), &["pretrain", "--resume", "--out", "run"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(dir.path().join("run/checkpoints/step-000040").is_dir());
+}

@@ -24,6 +24,14 @@ pub enum TrainError {
     /// A loss became NaN or infinite; the run stopped before applying the step.
     #[error("{0}")]
     NonFinite(String),
+    /// Stopped on request (a signal) after checkpointing.
+    #[error("stopped at step {step} on request; checkpoint {}; the same command with --resume continues from it", checkpoint.display())]
+    Interrupted {
+        /// Steps done.
+        step: u64,
+        /// The checkpoint written there.
+        checkpoint: std::path::PathBuf,
+    },
     /// The run directory is not in the expected state.
     #[error("run directory {path}: {msg}")]
     RunDir {

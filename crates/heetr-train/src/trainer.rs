@@ -64,6 +64,11 @@ pub trait Observer {
     fn step(&mut self, _p: &Progress) {}
     /// A line for the user (resumed from..., collapse warnings, checkpoints).
     fn message(&mut self, _msg: &str) {}
+    /// Polled after every step: true asks the run to checkpoint where it is and stop with
+    /// [`TrainError::Interrupted`] (the CLI answers SIGTERM/SIGINT so, for Slurm preemption).
+    fn should_stop(&mut self) -> bool {
+        false
+    }
 }
 
 /// An observer that ignores everything.
@@ -533,6 +538,17 @@ impl Run {
                 state.step = done;
                 let best_dir = dir.best_dir();
                 dir.write_checkpoint(&best_dir, |tmp| save_checkpoint(tmp, &model, &opt, &state))?;
+            }
+            if !last && obs.should_stop() {
+                let dest = dir.step_dir(done);
+                if last_ckpt.as_deref() != Some(dest.as_path()) {
+                    state.step = done;
+                    dir.write_checkpoint(&dest, |tmp| save_checkpoint(tmp, &model, &opt, &state))?;
+                }
+                return Err(TrainError::Interrupted {
+                    step: done,
+                    checkpoint: dest,
+                });
             }
         }
         drop(loaders.drain(..));

@@ -8,7 +8,7 @@ use heetr_core::burn::module::{Module, ModuleVisitor, Param};
 use heetr_core::burn::tensor::Tensor;
 use heetr_core::{Device, Group, Heetr};
 use heetr_train::rng::Mixture;
-use heetr_train::{Mode, Quiet, Run};
+use heetr_train::{Mode, Observer, Progress, Quiet, Run, TrainError};
 
 #[test]
 fn loss_decreases_and_the_run_dir_is_complete() {
@@ -112,6 +112,46 @@ fn resume_equals_uninterrupted() {
         .unwrap()
         .to_string();
     assert!(e.contains("--resume"), "{e}");
+}
+
+/// Asks to stop once `at` steps are done, as the CLI does on SIGTERM.
+struct StopAt {
+    at: u64,
+    done: u64,
+}
+impl Observer for StopAt {
+    fn step(&mut self, p: &Progress) {
+        self.done = p.step;
+    }
+    fn should_stop(&mut self) -> bool {
+        self.done >= self.at
+    }
+}
+
+#[test]
+fn a_stop_request_checkpoints_where_it_is_and_resume_equals_uninterrupted() {
+    let f = Fixture::new();
+    let cfg = f.config("c.toml", &f.tiny());
+    let (a, b) = (f.path("a"), f.path("b"));
+    train(&request(Mode::Pretrain, Some(cfg.clone()), a.clone(), &[]));
+    let run = Run::prepare(&request(Mode::Pretrain, Some(cfg), b.clone(), &[])).unwrap();
+    let e = {
+        let _g = serial();
+        run.train(&mut StopAt { at: 6, done: 0 }).err().unwrap()
+    };
+    // Step 6 is between the every-4 checkpoints: the stop writes its own.
+    assert!(matches!(e, TrainError::Interrupted { step: 6, .. }), "{e}");
+    assert!(e.to_string().contains("--resume"), "{e}");
+    assert!(b.join("checkpoints/step-000006/state.json").is_file());
+    let mut req = request(Mode::Pretrain, None, b.clone(), &[]);
+    req.resume = true;
+    let run = Run::prepare(&req).unwrap();
+    assert_eq!(run.start_step(), 6);
+    {
+        let _g = serial();
+        run.train(&mut Quiet).unwrap();
+    }
+    assert_eq!(metrics_without_timing(&a), metrics_without_timing(&b));
 }
 
 #[test]
