@@ -140,20 +140,25 @@ pub fn run(args: EvalArgs) -> Result<()> {
         report.max_steps
     );
     println!(
-        "{:<28} {:<12} {:>9} {:>8} {:>17}",
-        "group", "checkpoint", "success", "rate", "Wilson 95%"
+        "{:<28} {:<12} {:>9} {:>8} {:>17} {:>22}",
+        "group", "checkpoint", "success", "rate", "Wilson 95%", "action MSE"
     );
     let mut failed = 0;
     for g in &report.groups {
+        let mse = match (g.expert_state_action_mse, g.zero_action_mse) {
+            (Some(m), Some(z)) => format!("{m:.4} (0: {z:.4})"),
+            _ => "-".to_string(),
+        };
         println!(
-            "{:<28} {:<12} {:>4}/{:<4} {:>7.1}% {:>7.1}% - {:>5.1}%",
+            "{:<28} {:<12} {:>4}/{:<4} {:>7.1}% {:>7.1}% - {:>5.1}% {:>22}",
             g.name,
             g.checkpoint_label,
             g.successes,
             g.episodes_run,
             100.0 * g.success_rate,
             100.0 * g.wilson95.0,
-            100.0 * g.wilson95.1
+            100.0 * g.wilson95.1,
+            mse
         );
         for e in &g.errors {
             eprintln!("  error: {e}");
@@ -167,6 +172,15 @@ pub fn run(args: EvalArgs) -> Result<()> {
             100.0 * report.over_groups.mean,
             100.0 * report.over_groups.std
         );
+        if let Some(m) = report.over_groups_action_mse {
+            println!(
+                "action MSE on the expert's trajectories: {:.4} +- {:.4} over {} groups",
+                m.mean, m.std, m.n
+            );
+        }
+    }
+    if report.over_groups_action_mse.is_some() {
+        println!("(action MSE: the policy's actions against the expert's along the expert's own trajectory to each goal; 0: the MSE of always acting 0)");
     }
     println!("results: {}", args.out.join("results.json").display());
     if args.video > 0 {

@@ -76,6 +76,12 @@ pub struct EpisodeResult {
     /// The expert never succeeded from this start, so its last frame was the goal.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub goal_from_failed_expert: bool,
+    /// The policy's action MSE along the expert's trajectory from this start (expert goals only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub expert_state_action_mse: Option<f64>,
+    /// The same for a policy that always acts 0: the yardstick for the MSE above.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zero_action_mse: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub video: Option<String>,
 }
@@ -94,6 +100,12 @@ pub struct GroupResult {
     pub successes: usize,
     pub success_rate: f64,
     pub wilson95: (f64, f64),
+    /// Mean over episodes of [`EpisodeResult::expert_state_action_mse`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub expert_state_action_mse: Option<f64>,
+    /// Mean over episodes of [`EpisodeResult::zero_action_mse`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zero_action_mse: Option<f64>,
     pub episodes: Vec<EpisodeResult>,
     /// Episodes that could not be run (a dead env server, a model error), with the reason.
     pub errors: Vec<String>,
@@ -112,6 +124,9 @@ pub struct EvalReport {
     pub groups: Vec<GroupResult>,
     /// Mean and sample std of the groups' success rates (over training seeds).
     pub over_groups: MeanStd,
+    /// The same over the groups' expert-state action MSE (expert goals only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub over_groups_action_mse: Option<MeanStd>,
 }
 
 struct Job {
@@ -267,25 +282,62 @@ fn rollout(
     }
 }
 
-/// The expert's first-success frame from `variation` (or its last frame, flagged).
+/// The observations the expert acted on, each with its action.
+type Trajectory = Vec<(Observation, Vec<f64>)>;
+
+/// The expert's first-success frame from `variation` (or its last frame, flagged), and its
+/// trajectory to it.
 fn expert_goal(
     env: &mut EnvClient,
     variation: u64,
     spec: &EvalSpec,
-) -> Result<(Vec<Vec<u8>>, bool)> {
+) -> Result<(Vec<Vec<u8>>, bool, Trajectory)> {
     let env_err = |e: heetr_env::EnvError| EvalError::Env(e.to_string());
     let mut obs = env.reset(Split::Test, variation, true).map_err(env_err)?;
+    let mut trajectory = Vec::new();
     loop {
         if obs.success || obs.truncated || obs.t >= spec.max_steps {
             let frames = obs.images.iter().map(|i| i.data.clone()).collect();
-            return Ok((frames, !obs.success));
+            return Ok((frames, !obs.success, trajectory));
         }
         let a = obs
             .expert_action
             .clone()
             .ok_or_else(|| EvalError::Env("no expert action".into()))?;
-        obs = env.step(&a, true).map_err(env_err)?;
+        let next = env.step(&a, true).map_err(env_err)?;
+        trajectory.push((std::mem::replace(&mut obs, next), a));
     }
+}
+
+/// Mean squared error between the policy's actions and the expert's along the expert's own
+/// trajectory to the goal (both clamped to the action bounds): how well the policy imitates on
+/// held-out starts, a graded signal where success rates are all 0 or all 1. Also returns the
+/// MSE of always acting 0 (the expert actions' mean square) as the yardstick.
+fn expert_state_action_mse(
+    agent: &mut dyn Agent,
+    goal: &[Vec<u8>],
+    trajectory: &Trajectory,
+    low: &[f64],
+    high: &[f64],
+) -> Result<Option<(f64, f64)>> {
+    agent.reset(Some(goal))?;
+    let (mut sum, mut zero, mut n) = (0.0, 0.0, 0usize);
+    for (obs, expert) in trajectory {
+        let a = agent.act(obs)?;
+        for (i, (&p, &e)) in a.iter().zip(expert).enumerate() {
+            let e = e.clamp(low[i], high[i]);
+            sum += (p - e) * (p - e);
+            zero += e * e;
+            n += 1;
+        }
+    }
+    Ok((n > 0).then(|| (sum / n as f64, zero / n as f64)))
+}
+
+/// Mean of the values present, None when there are none.
+fn mean_of(xs: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let v: Vec<f64> = xs.flatten().collect();
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
 /// Evaluates every group on `spec.episodes` episodes. Episodes that fail (a dead server) are
@@ -410,6 +462,7 @@ pub fn evaluate(
                                     None,
                                 )
                             });
+                        let mut action_mse = None;
                         let (mut agent, goal, failed_goal): (
                             Box<dyn Agent>,
                             Option<Vec<Vec<u8>>>,
@@ -436,7 +489,24 @@ pub fn evaluate(
                                         rng.set_stream(job.index as u64);
                                         (d[rng.gen_range(0..d.len())].clone(), false)
                                     }
-                                    None => expert_goal(e, variation, spec)?,
+                                    None => {
+                                        let (goal, failed, trajectory) =
+                                            expert_goal(e, variation, spec)?;
+                                        let mut probe = PolicyAgent::new(
+                                            model,
+                                            c.config.proprio_dim > 0,
+                                            info.action_low.clone(),
+                                            info.action_high.clone(),
+                                        );
+                                        action_mse = expert_state_action_mse(
+                                            &mut probe,
+                                            &goal,
+                                            &trajectory,
+                                            &info.action_low,
+                                            &info.action_high,
+                                        )?;
+                                        (goal, failed)
+                                    }
                                 };
                                 (Box::new(agent), Some(goal), failed)
                             }
@@ -473,6 +543,8 @@ pub fn evaluate(
                             length,
                             first_success: first,
                             goal_from_failed_expert: failed_goal,
+                            expert_state_action_mse: action_mse.map(|m| m.0),
+                            zero_action_mse: action_mse.map(|m| m.1),
                             video: video_path,
                         })
                     })();
@@ -538,6 +610,8 @@ pub fn evaluate(
                 f64::NAN
             },
             wilson95: wilson95(successes, n),
+            expert_state_action_mse: mean_of(episodes.iter().map(|e| e.expert_state_action_mse)),
+            zero_action_mse: mean_of(episodes.iter().map(|e| e.zero_action_mse)),
             episodes,
             errors,
         });
@@ -547,6 +621,11 @@ pub fn evaluate(
         .filter(|g| g.episodes_run > 0)
         .map(|g| g.success_rate)
         .collect();
+    let mses: Vec<f64> = out_groups
+        .iter()
+        .filter_map(|g| g.expert_state_action_mse)
+        .collect();
+    let over_groups_action_mse = (!mses.is_empty()).then(|| mean_std(&mses));
     let mut versions = info.versions.clone();
     versions.insert("heetr".into(), env!("CARGO_PKG_VERSION").into());
     let report = EvalReport {
@@ -567,6 +646,7 @@ pub fn evaluate(
         ),
         versions,
         groups: out_groups,
+        over_groups_action_mse,
         over_groups: mean_std(&rates),
     };
     let json = serde_json::to_vec_pretty(&report).expect("report serializes");

@@ -25,6 +25,14 @@ pub struct Point {
     pub rates: Vec<f64>,
     /// Seeds in the grid whose cell has no results yet.
     pub missing: Vec<u64>,
+    /// Per finished seed (where the eval used expert goals): the policy's action MSE along the
+    /// expert's trajectories, a graded signal where success rates tie.
+    pub action_mse: Vec<f64>,
+    /// Mean and sample std of `action_mse` over seeds.
+    pub action_mse_mean: Option<f64>,
+    pub action_mse_std: Option<f64>,
+    /// The yardstick: the same MSE for a policy that always acts 0, mean over seeds.
+    pub zero_action_mse: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -44,8 +52,16 @@ pub struct Figure {
     pub reference: Option<ReferenceSpec>,
 }
 
+/// What aggregation reads from a cell's eval report.
+struct CellResult {
+    rate: f64,
+    label: String,
+    action_mse: Option<f64>,
+    zero_action_mse: Option<f64>,
+}
+
 /// A cell's success rate: the (single) group of its eval report.
-fn cell_rate(job: &Job) -> Result<Option<(f64, String)>> {
+fn cell_rate(job: &Job) -> Result<Option<CellResult>> {
     let p = job.results();
     let bytes = match std::fs::read(&p) {
         Ok(b) => b,
@@ -67,7 +83,12 @@ fn cell_rate(job: &Job) -> Result<Option<(f64, String)>> {
         .as_str()
         .unwrap_or("final")
         .to_string();
-    Ok(Some((rate, label)))
+    Ok(Some(CellResult {
+        rate,
+        label,
+        action_mse: g["expert_state_action_mse"].as_f64(),
+        zero_action_mse: g["zero_action_mse"].as_f64(),
+    }))
 }
 
 pub fn mean_std(x: &[f64]) -> (f64, f64) {
@@ -98,7 +119,12 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                     seeds: vec![],
                     rates: vec![],
                     missing: vec![],
+                    action_mse: vec![],
+                    action_mse_mean: None,
+                    action_mse_std: None,
+                    zero_action_mse: None,
                 };
+                let mut zero = Vec::new();
                 for j in jobs {
                     if let JobKind::Cell {
                         task: t,
@@ -110,11 +136,13 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                     {
                         if t == task && *d == demos && method == &m.name {
                             match cell_rate(j)? {
-                                Some((r, l)) => {
+                                Some(c) => {
                                     p.seeds.push(*seed);
-                                    p.rates.push(r);
-                                    if !labels.contains(&l) {
-                                        labels.push(l);
+                                    p.rates.push(c.rate);
+                                    p.action_mse.extend(c.action_mse);
+                                    zero.extend(c.zero_action_mse);
+                                    if !labels.contains(&c.label) {
+                                        labels.push(c.label);
                                     }
                                 }
                                 None => p.missing.push(*seed),
@@ -127,6 +155,14 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                     let (mean, std) = mean_std(&p.rates);
                     p.mean = Some(mean);
                     p.std = Some(std);
+                }
+                if !p.action_mse.is_empty() {
+                    let (mean, std) = mean_std(&p.action_mse);
+                    p.action_mse_mean = Some(mean);
+                    p.action_mse_std = Some(std);
+                }
+                if !zero.is_empty() {
+                    p.zero_action_mse = Some(mean_std(&zero).0);
                 }
                 points.push(p);
             }
@@ -214,12 +250,51 @@ pub fn markdown(fig: &Figure) -> String {
          at most {} steps each; checkpoint: {checkpoint}.\n",
         fig.eval_episodes, fig.eval_max_steps
     ));
+    if fig.points.iter().any(|p| p.action_mse_mean.is_some()) {
+        md.push_str(&format!(
+            "\n| {} | always 0 |\n|{}\n",
+            head[..2 + fig.methods.len()].join(" | "),
+            "---|".repeat(3 + fig.methods.len())
+        ));
+        for task in &fig.tasks {
+            for &demos in &fig.demos {
+                let mut row = vec![task.clone(), demos.to_string()];
+                for (name, _) in &fig.methods {
+                    let p = fig
+                        .points
+                        .iter()
+                        .find(|p| &p.task == task && p.demos == demos && &p.method == name);
+                    row.push(
+                        match p.and_then(|p| Some((p.action_mse_mean?, p.action_mse_std?))) {
+                            Some((m, s)) => format!("{m:.4} +- {s:.4}"),
+                            None => "-".into(),
+                        },
+                    );
+                }
+                let zero = fig
+                    .points
+                    .iter()
+                    .filter(|p| &p.task == task && p.demos == demos)
+                    .find_map(|p| p.zero_action_mse);
+                row.push(zero.map_or("-".into(), |z| format!("{z:.4}")));
+                md.push_str(&format!("| {} |\n", row.join(" | ")));
+            }
+        }
+        md.push_str(
+            "\nAction MSE (lower is better), mean +- sample std over training seeds: the policy's \
+             actions against the scripted expert's along the expert's own trajectory from each \
+             eval episode's start to its goal (held-out test variations); `always 0` is the MSE of \
+             a policy that always acts 0.\n",
+        );
+    }
     md
 }
 
 /// Writes `<dir>/<name>.csv`, `<dir>/<name>.json` and `<dir>/<name>.md`; returns their paths.
 pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut csv = String::from("task,demos,method,label,mean,std,n,seeds,missing_seeds\n");
+    let mut csv = String::from(
+        "task,demos,method,label,mean,std,n,seeds,missing_seeds,action_mse_mean,action_mse_std,zero_action_mse\n",
+    );
     for p in &fig.points {
         let join = |v: &[u64]| {
             v.iter()
@@ -228,7 +303,7 @@ pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
                 .join(" ")
         };
         csv.push_str(&format!(
-            "{},{},{},\"{}\",{},{},{},{},{}\n",
+            "{},{},{},\"{}\",{},{},{},{},{},{},{},{}\n",
             p.task,
             p.demos,
             p.method,
@@ -237,7 +312,10 @@ pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
             fmt(p.std),
             p.n,
             join(&p.seeds),
-            join(&p.missing)
+            join(&p.missing),
+            fmt(p.action_mse_mean),
+            fmt(p.action_mse_std),
+            fmt(p.zero_action_mse)
         ));
     }
     let paths: Vec<PathBuf> = ["csv", "json", "md"]
@@ -276,6 +354,10 @@ mod tests {
             seeds: (0..rates.len() as u64).collect(),
             rates: rates.to_vec(),
             missing: missing.to_vec(),
+            action_mse: vec![],
+            action_mse_mean: None,
+            action_mse_std: None,
+            zero_action_mse: None,
         }
     }
 
@@ -311,6 +393,26 @@ mod tests {
         assert_eq!(lines[4], "| Door | 75 | - (0 of 1 seed) | - |");
         assert!(lines[6]
             .contains("50 eval episodes per seed, at most 700 steps each; checkpoint: final"));
+        assert!(
+            !md.contains("Action MSE"),
+            "no MSE table without MSE values"
+        );
+
+        // With expert-state action errors, a second table (mean +- std over seeds).
+        let mut with_mse = fig.clone();
+        let lift = &mut with_mse.points[0];
+        lift.action_mse = vec![0.1, 0.3];
+        (lift.action_mse_mean, lift.action_mse_std) = (Some(0.2), Some(0.1414));
+        lift.zero_action_mse = Some(0.6);
+        let md2 = markdown(&with_mse);
+        assert!(md2.starts_with(&md), "the success table is unchanged");
+        assert!(
+            md2.contains("| Lift | 75 | 0.2000 +- 0.1414 | 0.6000 |"),
+            "{md2}"
+        );
+        assert!(
+            md2.contains("| Stack | 75 | - | - |") && md2.contains("Action MSE (lower is better)")
+        );
 
         let dir = tempfile::tempdir().unwrap();
         let paths = write(&fig, dir.path()).unwrap();
