@@ -2,43 +2,13 @@
 //! (CI runs scripts/setup_python.sh first); without it these tests say so and pass vacuously.
 //! Episodes are capped at a few steps: CI has 2 cores.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
+use std::path::Path;
+use std::process::Output;
+
+use common::{episodes, fails, heetr, ok, venv_python, venv_python_with};
 use heetr_data::EpisodeReader;
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .ancestors()
-        .nth(2)
-        .unwrap()
-        .to_path_buf()
-}
-
-fn venv_python() -> Option<PathBuf> {
-    let py = repo_root().join(".venv/bin/python");
-    if py.exists() {
-        Some(py)
-    } else {
-        eprintln!(
-            "skipping: {} missing (run scripts/setup_python.sh)",
-            py.display()
-        );
-        None
-    }
-}
-
-fn heetr(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_heetr"))
-        .args(args)
-        .env_remove("HEETR_PYTHON")
-        .current_dir(repo_root())
-        .output()
-        .expect("run heetr");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!stderr.contains("panicked"), "heetr panicked: {stderr}");
-    out
-}
 
 fn collect(out: &Path, extra: &[&str]) -> Output {
     let out_s = out.to_str().unwrap();
@@ -63,37 +33,6 @@ fn collect(out: &Path, extra: &[&str]) -> Output {
     }
     args.extend_from_slice(extra);
     heetr(&args)
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "heetr failed ({}):\nstdout: {}\nstderr: {}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).to_string()
-}
-
-fn fails(o: &Output, needle: &str) {
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        !o.status.success(),
-        "expected failure, got success; stderr: {stderr}"
-    );
-    assert!(stderr.contains(needle), "stderr lacks {needle:?}: {stderr}");
-    assert!(!stderr.contains("RUST_BACKTRACE"), "{stderr}");
-}
-
-fn episodes(dir: &Path) -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    v.sort();
-    v
 }
 
 #[test]
@@ -208,7 +147,7 @@ fn ms_and_md_episodes_validate_are_deterministic_and_resume() {
     assert!(stdout.contains("3 episodes (2 already there)"), "{stdout}");
 
     // rerunning into the same directory with other settings is refused
-    fails(&collect(&a_ms, &["--seed", "9"]), "different settings");
+    fails(&collect(&a_ms, &["--seed", "9"]), &["different settings"]);
 }
 
 #[test]
@@ -276,7 +215,7 @@ fn bad_input_is_a_clear_error() {
             "--out",
             out_s,
         ]),
-        "unknown modality `depth`",
+        &["unknown modality `depth`"],
     );
     fails(
         &heetr(&[
@@ -289,7 +228,7 @@ fn bad_input_is_a_clear_error() {
             "--out",
             out_s,
         ]),
-        "setup_python.sh",
+        &["setup_python.sh"],
     );
     fails(
         &heetr(&[
@@ -302,7 +241,7 @@ fn bad_input_is_a_clear_error() {
             "--out",
             out_s,
         ]),
-        "--max-steps",
+        &["--max-steps"],
     );
     let file = tmp.path().join("a-file");
     std::fs::write(&file, b"").unwrap();
@@ -316,7 +255,7 @@ fn bad_input_is_a_clear_error() {
             "--out",
             under_file.to_str().unwrap(),
         ]),
-        "cannot create the output directory",
+        &["cannot create the output directory"],
     );
     if venv_python().is_some() {
         fails(
@@ -328,7 +267,7 @@ fn bad_input_is_a_clear_error() {
                 "--out",
                 out_s,
             ]),
-            "unknown Meta-World task `door-unlok`",
+            &["unknown Meta-World task `door-unlok`"],
         );
         fails(
             &heetr(&[
@@ -339,24 +278,14 @@ fn bad_input_is_a_clear_error() {
                 "--out",
                 out_s,
             ]),
-            "unknown benchmark `ml99`",
+            &["unknown benchmark `ml99`"],
         );
     }
 }
 
 /// The venv's python, if robosuite imports in it.
-fn robosuite_python() -> Option<PathBuf> {
-    let py = venv_python()?;
-    let ok = Command::new(&py)
-        .args(["-c", "import robosuite"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !ok {
-        eprintln!("skipping: robosuite does not import in the venv (run scripts/setup_python.sh)");
-        return None;
-    }
-    Some(py)
+fn robosuite_python() -> Option<std::path::PathBuf> {
+    venv_python_with("robosuite")
 }
 
 #[test]
@@ -431,7 +360,7 @@ fn robosuite_bad_input_is_a_clear_error() {
             "--out",
             out_s,
         ]),
-        "--max-steps",
+        &["--max-steps"],
     );
     if robosuite_python().is_none() {
         return;
@@ -447,7 +376,7 @@ fn robosuite_bad_input_is_a_clear_error() {
             "--out",
             out_s,
         ]),
-        "unknown robosuite task `Lfit`; known tasks: Lift, Stack, Door",
+        &["unknown robosuite task `Lfit`; known tasks: Lift, Stack, Door"],
     );
     fails(
         &heetr(&[
@@ -462,7 +391,7 @@ fn robosuite_bad_input_is_a_clear_error() {
             "--out",
             out_s,
         ]),
-        "robosuite has no camera 'corner'",
+        &["robosuite has no camera 'corner'"],
     );
     assert!(episodes(&out).is_empty());
 }

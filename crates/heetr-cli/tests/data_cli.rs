@@ -1,24 +1,11 @@
 //! `heetr data` end to end on datasets the test writes itself.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
+use common::{heetr, text};
 use heetr_data::fixtures::{camera, info, write_episode};
-
-fn heetr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_heetr"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 fn fixture(dir: &Path) {
     for i in 0..3 {

@@ -1,43 +1,17 @@
 //! `heetr eval` against the real Meta-World env server (needs the repo's .venv, which
 //! scripts/setup_python.sh creates; CI always has it).
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+use common::{heetr_cmd, heetr_env, run, text, venv_python};
 use heetr_core::{Device, Heetr, ModelConfig};
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn venv_python() -> Option<PathBuf> {
-    let p = repo().join(".venv/bin/python");
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipping: no {} (run scripts/setup_python.sh)", p.display());
-        None
-    }
-}
-
+/// `heetr ARGS` with the env server's interpreter given by `HEETR_PYTHON`.
 fn heetr(args: &[&str], python: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_heetr"))
-        .args(args)
-        .env("HEETR_PYTHON", python)
-        .current_dir(repo())
-        .output()
-        .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
+    heetr_env(args, &[("HEETR_PYTHON", python.to_str().unwrap())])
 }
 
 fn results(dir: &Path) -> serde_json::Value {
@@ -264,7 +238,7 @@ m.MetaWorldEnv.step = step; sys.argv = ['heetr_env.server']; runpy.run_module('h
     )
     .unwrap();
     let out = d.path().join("eval");
-    let o = Command::new(env!("CARGO_BIN_EXE_heetr"))
+    let o = run(heetr_cmd()
         .args([
             "eval",
             "--policy",
@@ -279,10 +253,7 @@ m.MetaWorldEnv.step = step; sys.argv = ['heetr_env.server']; runpy.run_module('h
             out.to_str().unwrap(),
         ])
         .env("HEETR_PYTHON", &wrapper)
-        .env("PATCH", patch)
-        .current_dir(repo())
-        .output()
-        .unwrap();
+        .env("PATCH", patch));
     let t = text(&o);
     assert_eq!(o.status.code(), Some(2), "{t}");
     assert!(

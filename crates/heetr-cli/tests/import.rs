@@ -4,37 +4,23 @@
 //! with h5py (scripts/setup_python.sh); without it the tests say so and pass, except under CI,
 //! where a missing venv is a failure.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use common::{episodes, fails, heetr, heetr_env, ok, repo_root, venv_python_with};
 use heetr_data::{CameraRole, Dataset, EpisodeReader};
 
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .ancestors()
-        .nth(2)
-        .unwrap()
-        .to_path_buf()
-}
-
-/// The venv's python when it has h5py.
+/// The venv's python when it has h5py; under CI its absence is a failure.
 fn venv_python() -> Option<PathBuf> {
-    let py = repo_root().join(".venv/bin/python");
-    let ok = py.exists()
-        && Command::new(&py)
-            .args(["-c", "import h5py"])
-            .output()
-            .is_ok_and(|o| o.status.success());
-    if ok {
-        return Some(py);
-    }
-    let why = format!(
-        "{} missing or without h5py (run scripts/setup_python.sh)",
-        py.display()
+    let py = venv_python_with("h5py");
+    assert!(
+        py.is_some() || std::env::var_os("CI").is_none(),
+        "under CI: {} missing or without h5py (run scripts/setup_python.sh)",
+        repo_root().join(".venv/bin/python").display()
     );
-    assert!(std::env::var_os("CI").is_none(), "under CI: {why}");
-    eprintln!("skipping: {why}");
-    None
+    py
 }
 
 /// Write a test file with make_robomimic.py (`variant` as its --variant).
@@ -54,20 +40,6 @@ fn make(py: &Path, dir: &Path, variant: &str) -> PathBuf {
     out
 }
 
-fn heetr_env(args: &[&str], env: &[(&str, &str)]) -> Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_heetr"));
-    cmd.args(args)
-        .env_remove("HEETR_PYTHON")
-        .current_dir(repo_root());
-    for (k, v) in env {
-        cmd.env(k, v);
-    }
-    let out = cmd.output().expect("run heetr");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!stderr.contains("panicked"), "heetr panicked: {stderr}");
-    out
-}
-
 fn import(file: &Path, out: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
         "import",
@@ -77,42 +49,7 @@ fn import(file: &Path, out: &Path, extra: &[&str]) -> Output {
         out.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
-    heetr_env(&args, &[])
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "heetr failed ({}):\nstdout: {}\nstderr: {}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).to_string()
-}
-
-fn fails(o: &Output, needles: &[&str]) {
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "expected exit 2; stderr: {stderr}"
-    );
-    for n in needles {
-        assert!(stderr.contains(n), "stderr lacks {n:?}: {stderr}");
-    }
-}
-
-fn episodes(dir: &Path) -> Vec<PathBuf> {
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return Vec::new();
-    };
-    let mut v: Vec<PathBuf> = rd
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    v.sort();
-    v
+    heetr(&args)
 }
 
 /// The generator's formulas (python/tests/make_robomimic.py).

@@ -3,30 +3,21 @@
 //! tier (single-node Slurm up, as in CI, or `HEETR_SWEEP_E2E=1`), one task of the tiny budget
 //! through collection, training, a 1-episode eval and the table (~1 min on 2 cores).
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::{Command, Output};
 
+use common::{repo_root, text, BIN};
 use heetr_sweep::{JobKind, Spec};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn script(args: &[&str]) -> Output {
     Command::new("bash")
-        .arg(root().join("scripts/robosuite_table.sh"))
+        .arg(repo_root().join("scripts/robosuite_table.sh"))
         .args(args)
-        .env("HEETR", env!("CARGO_BIN_EXE_heetr"))
+        .env("HEETR", BIN)
         .output()
         .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 #[test]
@@ -107,7 +98,7 @@ fn tiny_budget_one_task_end_to_end() {
         Some("0") => false,
         _ => slurm_env.is_file(),
     };
-    if !run || !root().join(".venv/bin/python").is_file() {
+    if !run || !repo_root().join(".venv/bin/python").is_file() {
         eprintln!("SKIPPED tiny_budget_one_task_end_to_end: needs the venv and HEETR_SWEEP_E2E=1 (or the single-node Slurm)");
         return;
     }

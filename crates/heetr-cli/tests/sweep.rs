@@ -4,8 +4,12 @@
 //! end-to-end runs (local launcher and single-node Slurm) are `scripts/test_sweep.sh`, called
 //! from the last test here.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
+
+use common::{repo_root, text, BIN};
 
 const FAKE: &str = r#"#!/bin/bash
 # stand-in heetr: records its calls, fails for cells whose args mention $FAIL_MATCH
@@ -20,10 +24,6 @@ if [ "$1" = eval ]; then
 fi
 echo "fake $1 done"
 "#;
-
-fn heetr() -> &'static str {
-    env!("CARGO_BIN_EXE_heetr")
-}
 
 struct Sweep {
     dir: tempfile::TempDir,
@@ -78,19 +78,14 @@ args = ["--seed", "{{seed}}"]
             .collect()
     }
     fn heetr(&self, args: &[&str], fail: Option<&str>) -> (bool, String) {
-        let o = Command::new(heetr())
+        let o = Command::new(BIN)
             .args(args)
             .env("CALLS", self.dir.path().join("calls"))
             .env("FAIL_MATCH", fail.unwrap_or(""))
             .current_dir(self.dir.path())
             .output()
             .unwrap();
-        let text = format!(
-            "{}{}",
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        );
-        (o.status.success(), text)
+        (o.status.success(), text(&o))
     }
 }
 
@@ -303,10 +298,10 @@ fn end_to_end_scripts() {
         );
         return;
     }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let root = repo_root();
     let st = Command::new("bash")
         .arg(root.join("scripts/test_sweep.sh"))
-        .env("HEETR", heetr())
+        .env("HEETR", BIN)
         .status()
         .unwrap();
     assert!(st.success(), "scripts/test_sweep.sh failed");
@@ -330,7 +325,7 @@ fn slurm_submit_records_task_ids_and_never_submits_a_queued_job_twice() {
     let queue = d.join("queue");
     let squeue = write_exe("squeue", &format!("cat {}", queue.display()));
     let run = |only: Option<&str>| {
-        let mut c = Command::new(heetr());
+        let mut c = Command::new(BIN);
         c.args(["sweep", "run", &spec, "--launcher", "slurm"]);
         if let Some(o) = only {
             c.args(["--only", o]);

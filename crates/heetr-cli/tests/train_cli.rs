@@ -1,26 +1,13 @@
 //! `heetr pretrain` / `heetr finetune` end to end with the shipped tiny configs, on stand-in
 //! data of the shapes `heetr collect` writes.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
+use std::path::Path;
+use std::process::Command;
+
+use common::{heetr_cmd, heetr_in, repo_root, stderr};
 use heetr_train::synthetic::{write_dataset, SyntheticSpec};
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn heetr(cwd: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_heetr"))
-        .current_dir(cwd)
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).to_string()
-}
 
 fn metaworld_standin(root: &Path) {
     let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
@@ -67,21 +54,21 @@ fn metaworld_standin(root: &Path) {
 fn a_bad_config_value_is_one_line_and_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     metaworld_standin(dir.path());
-    let cfg = repo().join("configs/metaworld/pretrain-heetr-tiny.toml");
+    let cfg = repo_root().join("configs/metaworld/pretrain-heetr-tiny.toml");
     let cfg = cfg.to_str().unwrap();
     for (set, want) in [
         ("datasets.0.probability=0.9", "sum to 1"),
         ("train.stepz=3", "stepz"),
         ("datasets.0.losses.action=1.0", "video-only"),
     ] {
-        let o = heetr(dir.path(), &["pretrain", "--config", cfg, "--set", set]);
+        let o = heetr_in(dir.path(), &["pretrain", "--config", cfg, "--set", set]);
         let e = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{set}: {e}");
         assert_eq!(e.trim_end().lines().count(), 1, "{set}: not one line: {e}");
         assert!(e.starts_with("error: ") && e.contains(want), "{set}: {e}");
         assert!(!e.contains("panicked"), "{e}");
     }
-    let o = heetr(dir.path(), &["finetune", "--config", cfg]);
+    let o = heetr_in(dir.path(), &["finetune", "--config", cfg]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--init"), "{}", stderr(&o));
 }
@@ -90,9 +77,9 @@ fn a_bad_config_value_is_one_line_and_exit_2() {
 fn tiny_pretrain_then_finetune_then_resume() {
     let dir = tempfile::tempdir().unwrap();
     metaworld_standin(dir.path());
-    let cfgs = repo().join("configs/metaworld");
+    let cfgs = repo_root().join("configs/metaworld");
     let pre = cfgs.join("pretrain-heetr-tiny.toml");
-    let o = heetr(
+    let o = heetr_in(
         dir.path(),
         &[
             "pretrain",
@@ -108,14 +95,14 @@ fn tiny_pretrain_then_finetune_then_resume() {
     let run = dir.path().join("runs/pretrain-heetr-tiny");
     assert!(run.join("loss.png").is_file() && run.join("checkpoints/step-000006").is_dir());
     // --resume on a finished run needs no other flag and does no more steps.
-    let o = heetr(
+    let o = heetr_in(
         dir.path(),
         &["pretrain", "--resume", "--out", "runs/pretrain-heetr-tiny"],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("(0 in this process)"));
     let ft = cfgs.join("finetune-tiny.toml");
-    let o = heetr(
+    let o = heetr_in(
         dir.path(),
         &[
             "finetune",
@@ -141,14 +128,14 @@ fn tiny_pretrain_then_finetune_then_resume() {
 fn sigterm_checkpoints_then_exits_143_and_resume_finishes() {
     let dir = tempfile::tempdir().unwrap();
     metaworld_standin(dir.path());
-    let cfg = repo().join("configs/figure2/scratch-tiny.toml");
+    let cfg = repo_root().join("configs/figure2/scratch-tiny.toml");
     let sets = [
         "datasets.0.path=data/metaworld/target",
         "train.batch_size=2",
         "train.steps=40",
         "train.checkpoint_every=40",
     ];
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_heetr"));
+    let mut cmd = heetr_cmd();
     cmd.current_dir(dir.path()).args([
         "pretrain",
         "--config",
@@ -186,7 +173,7 @@ fn sigterm_checkpoints_then_exits_143_and_resume_finishes() {
         .filter(|e| e.path().join("state.json").is_file())
         .collect();
     assert_eq!(kept.len(), 1, "one checkpoint, at the step the signal came");
-    let o = heetr(dir.path(), &["pretrain", "--resume", "--out", "run"]);
+    let o = heetr_in(dir.path(), &["pretrain", "--resume", "--out", "run"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(dir.path().join("run/checkpoints/step-000040").is_dir());
 }

@@ -1,0 +1,138 @@
+//! Helpers the CLI integration tests share: the repository, the `heetr` binary, its output,
+//! the venv's Python. Each test file uses a part (`mod common;`).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The `heetr` binary under test.
+pub const BIN: &str = env!("CARGO_BIN_EXE_heetr");
+
+/// The repository root (two levels above this crate).
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .ancestors()
+        .nth(2)
+        .unwrap()
+        .to_path_buf()
+}
+
+/// `heetr` run from the repository root with `HEETR_PYTHON` unset, so the env server is found
+/// as a user's would be (`--python`, else `<repo>/.venv`). Add args and env, then [`run`].
+pub fn heetr_cmd() -> Command {
+    let mut cmd = Command::new(BIN);
+    cmd.env_remove("HEETR_PYTHON").current_dir(repo_root());
+    cmd
+}
+
+/// Runs a command to the end; a panic in its stderr fails the test (user errors are not crashes).
+pub fn run(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("run heetr");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "heetr panicked: {stderr}");
+    out
+}
+
+/// `heetr ARGS` as [`heetr_cmd`] sets it up.
+pub fn heetr(args: &[&str]) -> Output {
+    run(heetr_cmd().args(args))
+}
+
+/// `heetr ARGS` with extra environment variables.
+pub fn heetr_env(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut cmd = heetr_cmd();
+    cmd.args(args);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    run(&mut cmd)
+}
+
+/// `heetr ARGS` from another working directory (relative paths in ARGS resolve there).
+pub fn heetr_in(cwd: &Path, args: &[&str]) -> Output {
+    run(heetr_cmd().current_dir(cwd).args(args))
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).to_string()
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+/// stdout then stderr.
+pub fn text(o: &Output) -> String {
+    format!("{}{}", stdout(o), stderr(o))
+}
+
+/// Asserts success; returns stdout.
+pub fn ok(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "heetr failed ({}):\nstdout: {}\nstderr: {}",
+        o.status,
+        stdout(o),
+        stderr(o)
+    );
+    stdout(o)
+}
+
+/// Asserts a user error: exit 2, every needle in stderr, no backtrace hint.
+pub fn fails(o: &Output, needles: &[&str]) {
+    let stderr = stderr(o);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "expected exit 2; stderr: {stderr}"
+    );
+    for n in needles {
+        assert!(stderr.contains(n), "stderr lacks {n:?}: {stderr}");
+    }
+    assert!(!stderr.contains("RUST_BACKTRACE"), "{stderr}");
+}
+
+/// The `.mcap` files of a directory, sorted (none if it does not exist).
+pub fn episodes(dir: &Path) -> Vec<PathBuf> {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut v: Vec<PathBuf> = rd
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    v.sort();
+    v
+}
+
+/// `<repo>/.venv/bin/python`, or `None` after saying the test is skipped.
+pub fn venv_python() -> Option<PathBuf> {
+    let py = repo_root().join(".venv/bin/python");
+    if py.exists() {
+        Some(py)
+    } else {
+        eprintln!(
+            "skipping: {} missing (run scripts/setup_python.sh)",
+            py.display()
+        );
+        None
+    }
+}
+
+/// The venv's python if `import MODULE` works in it, or `None` after saying why.
+pub fn venv_python_with(module: &str) -> Option<PathBuf> {
+    let py = venv_python()?;
+    let imports = Command::new(&py)
+        .args(["-c", &format!("import {module}")])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if imports {
+        Some(py)
+    } else {
+        eprintln!(
+            "skipping: {module} does not import in {} (run scripts/setup_python.sh)",
+            py.display()
+        );
+        None
+    }
+}
