@@ -126,6 +126,14 @@ fn tiny_checkpoint_runs_two_short_episodes_and_reports() {
         assert!(e["length"].as_u64().unwrap() <= 15);
     }
     assert_ne!(eps[0]["variation"], eps[1]["variation"]);
+    // Expert goals also give the imitation error along the expert's path, with its yardstick.
+    let mse = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    for e in eps {
+        assert!(mse(e, "expert_state_action_mse") >= 0.0, "{e}");
+        assert!(mse(e, "zero_action_mse") > 0.0, "{e}");
+    }
+    assert!(mse(g, "expert_state_action_mse") >= 0.0);
+    assert_eq!(r["over_groups_action_mse"]["n"], 2);
 }
 
 #[test]
