@@ -199,14 +199,17 @@ fn pct(x: f64) -> String {
     format!("{:.1}", 100.0 * x)
 }
 
-/// The markdown table: one row per task x demos, one column per method label (mean +- sample std
-/// over seeds, in %), then the reference column; a caption line says what the numbers are.
-pub fn markdown(fig: &Figure) -> String {
-    let mut head = vec!["task".to_string(), "demos".to_string()];
-    head.extend(fig.methods.iter().map(|(_, label)| label.clone()));
-    if let Some(r) = &fig.reference {
-        head.push(r.label.clone());
-    }
+/// The text of a table's last column for (task, demos).
+type LastColumn<'a> = &'a dyn Fn(&str, u32) -> String;
+
+/// A markdown table: one row per task x demos, one column per method filled by `cell`, then
+/// the extra column `last` (named in `head`'s last entry when `head` has one more).
+fn table(
+    fig: &Figure,
+    head: &[String],
+    cell: impl Fn(&Point) -> String,
+    last: Option<LastColumn<'_>>,
+) -> String {
     let mut md = format!("| {} |\n|{}\n", head.join(" | "), "---|".repeat(head.len()));
     for task in &fig.tasks {
         for &demos in &fig.demos {
@@ -216,30 +219,46 @@ pub fn markdown(fig: &Figure) -> String {
                     .points
                     .iter()
                     .find(|p| &p.task == task && p.demos == demos && &p.method == name);
-                row.push(match p {
-                    None => "-".into(),
-                    Some(p) => {
-                        let total = p.n + p.missing.len();
-                        let seeds = match (p.n, p.missing.len()) {
-                            (1, 0) => "1 seed".to_string(),
-                            (n, 0) => format!("{n} seeds"),
-                            (n, _) => {
-                                format!("{n} of {total} seed{}", if total == 1 { "" } else { "s" })
-                            }
-                        };
-                        match (p.mean, p.std) {
-                            (Some(m), Some(s)) => format!("{} +- {} ({seeds})", pct(m), pct(s)),
-                            _ => format!("- ({seeds})"),
-                        }
-                    }
-                });
+                row.push(p.map_or_else(|| "-".into(), &cell));
             }
-            if let Some(r) = &fig.reference {
-                row.push(r.success.get(task).map(|&v| pct(v)).unwrap_or("-".into()));
+            if let Some(last) = last {
+                row.push(last(task, demos));
             }
             md.push_str(&format!("| {} |\n", row.join(" | ")));
         }
     }
+    md
+}
+
+/// Success rate in % (mean +- sample std over seeds) and how many seeds that is.
+fn success_cell(p: &Point) -> String {
+    let total = p.n + p.missing.len();
+    let seeds = match (p.n, p.missing.len()) {
+        (1, 0) => "1 seed".to_string(),
+        (n, 0) => format!("{n} seeds"),
+        (n, _) => format!("{n} of {total} seed{}", if total == 1 { "" } else { "s" }),
+    };
+    match (p.mean, p.std) {
+        (Some(m), Some(s)) => format!("{} +- {} ({seeds})", pct(m), pct(s)),
+        _ => format!("- ({seeds})"),
+    }
+}
+
+/// The markdown tables: success (one row per task x demos, one column per method label, mean +-
+/// sample std over seeds in %, then the reference column), and where the evals measured it, the
+/// expert-state action MSE; a caption line under each says what the numbers are.
+pub fn markdown(fig: &Figure) -> String {
+    let mut head = vec!["task".to_string(), "demos".to_string()];
+    head.extend(fig.methods.iter().map(|(_, label)| label.clone()));
+    let methods_head = head.clone();
+    let reference = fig.reference.as_ref().map(|r| {
+        head.push(r.label.clone());
+        move |task: &str, _: u32| r.success.get(task).map(|&v| pct(v)).unwrap_or("-".into())
+    });
+    let last = reference
+        .as_ref()
+        .map(|f| f as &dyn Fn(&str, u32) -> String);
+    let mut md = table(fig, &head, success_cell, last);
     let checkpoint = if fig.checkpoint.is_empty() {
         "none evaluated yet".to_string()
     } else {
@@ -251,35 +270,21 @@ pub fn markdown(fig: &Figure) -> String {
         fig.eval_episodes, fig.eval_max_steps
     ));
     if fig.points.iter().any(|p| p.action_mse_mean.is_some()) {
-        md.push_str(&format!(
-            "\n| {} | always 0 |\n|{}\n",
-            head[..2 + fig.methods.len()].join(" | "),
-            "---|".repeat(3 + fig.methods.len())
-        ));
-        for task in &fig.tasks {
-            for &demos in &fig.demos {
-                let mut row = vec![task.clone(), demos.to_string()];
-                for (name, _) in &fig.methods {
-                    let p = fig
-                        .points
-                        .iter()
-                        .find(|p| &p.task == task && p.demos == demos && &p.method == name);
-                    row.push(
-                        match p.and_then(|p| Some((p.action_mse_mean?, p.action_mse_std?))) {
-                            Some((m, s)) => format!("{m:.4} +- {s:.4}"),
-                            None => "-".into(),
-                        },
-                    );
-                }
-                let zero = fig
-                    .points
-                    .iter()
-                    .filter(|p| &p.task == task && p.demos == demos)
-                    .find_map(|p| p.zero_action_mse);
-                row.push(zero.map_or("-".into(), |z| format!("{z:.4}")));
-                md.push_str(&format!("| {} |\n", row.join(" | ")));
-            }
-        }
+        let mut head = methods_head;
+        head.push("always 0".into());
+        let zero = |task: &str, demos: u32| {
+            fig.points
+                .iter()
+                .filter(|p| p.task == task && p.demos == demos)
+                .find_map(|p| p.zero_action_mse)
+                .map_or("-".into(), |z| format!("{z:.4}"))
+        };
+        let mse = |p: &Point| match (p.action_mse_mean, p.action_mse_std) {
+            (Some(m), Some(s)) => format!("{m:.4} +- {s:.4}"),
+            _ => "-".into(),
+        };
+        md.push('\n');
+        md.push_str(&table(fig, &head, mse, Some(&zero)));
         md.push_str(
             "\nAction MSE (lower is better), mean +- sample std over training seeds: the policy's \
              actions against the scripted expert's along the expert's own trajectory from each \
