@@ -53,6 +53,9 @@ pub struct EvalArgs {
     /// Parallel env servers.
     #[arg(long, default_value_t = 1)]
     pub workers: usize,
+    /// Where the policy runs: cpu, or cuda[:N] / wgpu[:N] in a heetr built with that feature.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     /// Write GIFs (goal beside the camera view) of the first N episodes of each group.
     #[arg(long, default_value_t = 0)]
     pub video: usize,
@@ -105,6 +108,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         success_hold: args.success_hold,
         first_variation: args.first_variation,
         workers: args.workers,
+        device: args.device.clone(),
         goal,
         videos: args.video,
         out: args.out.clone(),

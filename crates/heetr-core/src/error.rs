@@ -38,6 +38,9 @@ pub enum HeetrError {
         /// What is wrong.
         msg: String,
     },
+    /// A device name that is unknown or not built in.
+    #[error("device: {0}")]
+    Device(String),
     /// An unknown parameter group name.
     #[error("unknown parameter group `{0}` (expected encoder.<camera>, transformer, transformer.last<N>, heads, placeholders, proprio_encoder, action_encoder)")]
     Group(String),

@@ -35,6 +35,7 @@
 pub mod checkpoint;
 pub mod clip;
 pub mod config;
+pub mod device;
 pub mod encoder;
 pub mod error;
 pub mod groups;
@@ -51,6 +52,7 @@ pub use burn::tensor::Device;
 pub use config::{
     ActionHead, Activation, EncoderKind, InputModality, ModelConfig, NormKind, PositionKind,
 };
+pub use device::{device, DEVICE_NAMES};
 pub use error::{HeetrError, Result};
 pub use groups::Group;
 pub use input::{ModelInput, Presence};

@@ -119,7 +119,7 @@ pub fn resolve_checkpoint(path: &Path, best: bool) -> Result<CheckpointRef> {
     })
 }
 
-pub fn load_model(ckpt: &CheckpointRef) -> Result<Heetr> {
-    Heetr::load(&ckpt.dir, &Device::flex())
+pub fn load_model(ckpt: &CheckpointRef, device: &Device) -> Result<Heetr> {
+    Heetr::load(&ckpt.dir, device)
         .map_err(|e| EvalError::Model(format!("{}: {e}", ckpt.dir.display())))
 }

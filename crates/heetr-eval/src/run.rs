@@ -58,6 +58,8 @@ pub struct EvalSpec {
     /// the train split that collection uses for demos).
     pub first_variation: u64,
     pub workers: usize,
+    /// Where the policy runs (heetr-core's device names: `cpu`, `cuda:N`, `wgpu`...).
+    pub device: String,
     pub goal: GoalMode,
     /// Write GIFs of the first `videos` episodes of each group.
     pub videos: usize,
@@ -353,6 +355,7 @@ pub fn evaluate(
             "nothing to evaluate (0 episodes or no policy)".into(),
         ));
     }
+    let device = heetr_core::device(&spec.device).map_err(|e| EvalError::Input(e.to_string()))?;
     std::fs::create_dir_all(&spec.out).map_err(|e| EvalError::Io {
         path: spec.out.display().to_string(),
         source: e,
@@ -428,8 +431,8 @@ pub fn evaluate(
 
     std::thread::scope(|s| {
         for client in clients.drain(..) {
-            let (queue, results, info, cameras, demo) =
-                (&queue, &results, &info, &cameras, demo.clone());
+            let (queue, results, info, cameras, demo, device) =
+                (&queue, &results, &info, &cameras, demo.clone(), &device);
             s.spawn(move || {
                 let mut env = Some(client);
                 let mut made = false;
@@ -473,7 +476,7 @@ pub fn evaluate(
                                 if let std::collections::btree_map::Entry::Vacant(v) =
                                     models.entry(job.group)
                                 {
-                                    v.insert(load_model(c)?);
+                                    v.insert(load_model(c, device)?);
                                 }
                                 let model = &models[&job.group];
                                 let agent = PolicyAgent::new(

@@ -177,6 +177,9 @@ pub struct TrainConfig {
     pub prefetch: usize,
     /// Decoded-episode cache, bytes, shared out among the datasets by size. Default 4 GiB.
     pub cache_bytes: u64,
+    /// Where the model trains: `cpu` (default), or `cuda`, `cuda:N`, `wgpu`, `wgpu:N` in a heetr
+    /// built with that cargo feature (docs/TRAINING.md).
+    pub device: String,
 }
 
 impl Default for TrainConfig {
@@ -204,6 +207,7 @@ impl Default for TrainConfig {
             loader_threads: 2,
             prefetch: 2,
             cache_bytes: 4 << 30,
+            device: "cpu".into(),
         }
     }
 }

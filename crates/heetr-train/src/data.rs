@@ -145,6 +145,9 @@ pub fn check_static(cfg: &Config, model: &ModelConfig) -> Result<()> {
             return Err(cfg_err(name.into(), "must be at least 1".into()));
         }
     }
+    if let Err(e) = heetr_core::device(&t.device) {
+        return Err(cfg_err("train.device".into(), e.to_string()));
+    }
     if t.validate_every > 0 && t.validation_batches == 0 {
         return Err(cfg_err(
             "train.validation_batches".into(),

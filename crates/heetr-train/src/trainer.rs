@@ -309,7 +309,7 @@ impl Run {
             resume_from,
         } = self;
         let t = cfg.train.clone();
-        let dev = Device::flex().autodiff();
+        let dev = heetr_core::device(&t.device)?.autodiff();
         let (frozen, thawed) = cfg.freeze.plan(&model_cfg.cameras);
         let freeze = |mut m: Heetr| -> Result<Heetr> {
             for g in &frozen {

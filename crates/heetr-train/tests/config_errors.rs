@@ -171,3 +171,14 @@ fn shipped_configs_parse_and_pass_the_static_checks() {
     }
     assert_eq!(n, 8);
 }
+
+#[test]
+fn devices_that_are_unknown_or_not_built() {
+    let f = Fixture::new();
+    let e = err(&f, &f.tiny(), &["train.device=\"tpu\""]);
+    has(&e, &["train.device", "unknown device `tpu`", "cuda:N"]);
+    if !cfg!(feature = "cuda") {
+        let e = err(&f, &f.tiny(), &["train.device=\"cuda:0\""]);
+        has(&e, &["train.device", "--features cuda"]);
+    }
+}
