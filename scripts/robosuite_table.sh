@@ -3,7 +3,7 @@
 # 75 demos each, success over 5 seeds) through `heetr sweep`.
 #
 #   scripts/robosuite_table.sh [--budget tiny|paper] [--launcher local|slurm] [--seeds N] [--out DIR]
-#                              [-j K] [--tasks T1,T2,..] [--episodes N] [--table-only]
+#                              [-j K] [--tasks T1,T2,..] [--episodes N] [--device D] [--table-only]
 #                              [-- EXTRA `heetr sweep run` FLAGS]
 #
 # Steps: collect with the scripted experts (`heetr collect robosuite`, agentview +
@@ -24,13 +24,15 @@
 #          GPU-hours in all (x2 either way), ~2 h of wall time with 45 GPUs, e.g.
 #            scripts/robosuite_table.sh --budget paper --launcher slurm -j 45 -- \
 #                --gpus 1 --cpus 8 --mem 32G --time 04:00:00 --requeue
-#          The trainer has no GPU backend selected yet (docs/RESULTS.md), so this waits on that.
+#          with a heetr built for the GPU (`cargo build --release -p heetr-cli --features cuda`,
+#          HEETR=target/release/heetr) and `--device cuda` (docs/TRAINING.md, "GPUs").
 #          Collection (675 demos, ~90k env steps with 2 cameras) runs here before the submission:
 #          ~70 min with the default 2 env servers; HEETR_COLLECT_WORKERS=K runs K.
 # HEETR=PATH runs that heetr binary (default: build heetr-cli, release for paper, dev for tiny).
 # --tasks picks a subset (canonical names: Lift Stack Door PickPlaceCan PickPlaceMilk
 # PickPlaceBread PickPlaceCereal NutAssemblySquare NutAssemblyRound); --episodes overrides the
-# budget's eval episodes per seed.
+# budget's eval episodes per seed; --device (default cpu) is where training and the eval policy
+# run: cpu, cuda[:N], wgpu[:N] (the GPU ones need a heetr built with that cargo feature).
 # Rerunning is idempotent: finished cells are skipped, failed ones rerun (`heetr sweep status`).
 # With --launcher slurm the script returns once everything is submitted (nothing has to stay
 # running); run it again with --table-only when `heetr sweep status DIR/robosuite_table.toml`
@@ -41,19 +43,19 @@ cd "$ROOT"
 
 usage() { echo "robosuite_table.sh: $*" >&2; echo "usage: see scripts/robosuite_table.sh --help" >&2; exit 2; }
 ALL_TASKS="Lift Stack Door PickPlaceCan PickPlaceMilk PickPlaceBread PickPlaceCereal NutAssemblySquare NutAssemblyRound"
-BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR=1 TABLE_ONLY=0 TASKS="" EPISODES="" EXTRA=()
+BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR=1 TABLE_ONLY=0 TASKS="" EPISODES="" DEVICE=cpu EXTRA=()
 while [ $# -gt 0 ]; do
   case "$1" in
-    --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--episodes)
+    --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--episodes|--device)
       [ $# -ge 2 ] || usage "$1 needs a value"
       case "$1" in
         --budget) BUDGET=$2 ;; --launcher) LAUNCHER=$2 ;; --seeds) SEEDS=$2 ;; --out) OUT=$2 ;;
-        -j|--parallel) PAR=$2 ;; --tasks) TASKS=$2 ;; --episodes) EPISODES=$2 ;;
+        -j|--parallel) PAR=$2 ;; --tasks) TASKS=$2 ;; --episodes) EPISODES=$2 ;; --device) DEVICE=$2 ;;
       esac
       shift 2 ;;
     --table-only) TABLE_ONLY=1; shift ;;
     --) shift; EXTRA=("$@"); break ;;
-    -h|--help) sed -n 2,37p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,39p "$0"; exit 0 ;;
     *) usage "unknown argument $1" ;;
   esac
 done
@@ -97,6 +99,8 @@ case "$BUDGET" in
     DEMOS=75; NSEEDS=${SEEDS:-5}; CONFIG=configs/robosuite/bc.toml; EVAL_WORKERS=4
     EPISODES=${EPISODES:-50}; MAX_STEPS=700; CSET="" ;;
 esac
+[[ $DEVICE =~ ^(cpu|cuda|wgpu)(:[0-9]+)?$ ]] || usage "--device must be cpu, cuda[:N] or wgpu[:N] (got '$DEVICE')"
+CSET="\"train.device=$DEVICE\"${CSET:+, $CSET}"
 SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))
 TASKS_TOML=$(printf '"%s", ' "${TASKLIST[@]}"); TASKS_TOML=${TASKS_TOML%, }
 TASKS_CSV=$(IFS=,; echo "${TASKLIST[*]}")
@@ -134,7 +138,7 @@ set = ['datasets.0.filter.tasks=["{task}"]', "datasets.0.filter.max_episodes={de
 [eval]
 episodes = $EPISODES
 max_steps = $MAX_STEPS
-args = ["--suite", "robosuite", "--seed", "{seed}", "--workers", "$EVAL_WORKERS", "--python", "$PY"]
+args = ["--suite", "robosuite", "--seed", "{seed}", "--workers", "$EVAL_WORKERS", "--device", "$DEVICE", "--python", "$PY"]
 
 [reference]
 label = "paper (5 seeds)"

@@ -72,6 +72,35 @@ fn paper_budget_spec_and_an_empty_table() {
     assert!(md.contains("| NutAssemblyRound | 75 | - (0 of 5 seeds) | 46.4 |"));
     assert!(d.path().join("robosuite_table.csv").is_file());
     assert!(d.path().join("robosuite_table.json").is_file());
+    assert!(train.contains("--set train.device=cpu") && eval.contains("--device cpu"));
+
+    // --device reaches both the training and the eval of every cell; a bad one is a usage error.
+    let g = tempfile::tempdir().unwrap();
+    let args = [
+        "--budget",
+        "paper",
+        "--table-only",
+        "--device",
+        "cuda:0",
+        "--out",
+    ];
+    let o = script(&[&args[..], &[g.path().to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    let jobs = Spec::load(&g.path().join("robosuite_table.toml"))
+        .unwrap()
+        .expand()
+        .unwrap();
+    assert!(jobs[0].steps[0]
+        .join(" ")
+        .contains("--set train.device=cuda:0"));
+    assert!(jobs[0].steps[1].join(" ").contains("--device cuda:0"));
+    let o = script(&["--device", "tpu", "--table-only"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o).contains("--device must be cpu, cuda[:N] or wgpu[:N]"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]
