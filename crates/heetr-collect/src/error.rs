@@ -7,7 +7,7 @@ use heetr_env::EnvError;
 /// Everything that stops a collection or an import. Messages name the cause and the fix (the
 /// `heetr` flag to change, where there is one). The variants that say what was being done
 /// (`StartServer`, `Episode`, `Index`, ...) wrap the failure as their `source`, so printing the
-/// chain (anyhow's `{:#}`, or [`chain`]) reads "what was being done: why it failed".
+/// chain (anyhow's `{:#}`) reads "what was being done: why it failed".
 #[derive(Debug, thiserror::Error)]
 pub enum CollectError {
     /// A bad setting, or a request that the files already on disk do not allow.
@@ -129,7 +129,7 @@ pub(crate) fn io(what: String) -> impl FnOnce(std::io::Error) -> CollectError {
 }
 
 /// An error and its causes joined by ": ", as the `heetr` binary prints errors (anyhow's `{:#}`).
-pub fn chain(err: &dyn std::error::Error) -> String {
+pub(crate) fn chain(err: &dyn std::error::Error) -> String {
     let mut s = err.to_string();
     let mut cause = err.source();
     while let Some(c) = cause {

@@ -29,7 +29,7 @@ mod suite;
 mod summary;
 mod worker;
 
-pub use error::{chain, CollectError, Result};
+pub use error::{CollectError, Result};
 pub use plan::Preset;
 pub use robomimic::{import_robomimic, ImportSpec};
 pub use run::{collect, index};
