@@ -12,7 +12,12 @@ pub(crate) fn dataset_name(dir: &Path) -> String {
         .and_then(|d| d.file_name().map(|s| s.to_string_lossy().to_string()))
         .or_else(|| dir.file_name().map(|s| s.to_string_lossy().to_string()))
         .unwrap_or_else(|| "dataset".into());
-    raw.chars()
+    file_safe(&raw)
+}
+
+/// `s` with every character outside `[A-Za-z0-9_-]` replaced by `_` (dataset and file names).
+pub(crate) fn file_safe(s: &str) -> String {
+    s.chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
                 c
@@ -20,6 +25,14 @@ pub(crate) fn dataset_name(dir: &Path) -> String {
                 '_'
             }
         })
+        .collect()
+}
+
+/// The non-empty names of a comma-separated list flag, trimmed (`--camera a, b,`).
+pub(crate) fn trimmed(list: &[String]) -> Vec<String> {
+    list.iter()
+        .map(|c| c.trim().to_string())
+        .filter(|c| !c.is_empty())
         .collect()
 }
 

@@ -16,7 +16,7 @@ use heetr_data::{
 use heetr_env::robomimic::{DatasetInfo, DemoChunk, DemoInfo, RobomimicReader, Selection};
 
 use crate::error::{io, CollectError, Result};
-use crate::output::{dataset_name, ensure_writable, remove_stale_temps};
+use crate::output::{dataset_name, ensure_writable, file_safe, remove_stale_temps, trimmed};
 use crate::resume::differing_settings;
 use crate::suite::Suite;
 use crate::summary::ImportSummary;
@@ -75,12 +75,7 @@ pub fn import_robomimic(args: &ImportSpec, progress: &dyn Progress) -> Result<Im
     let input_bytes = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0);
     let python = heetr_env::python::discover(args.python.as_deref())?;
     let mut reader = RobomimicReader::spawn(&python, &file)?;
-    let cameras: Vec<String> = args
-        .cameras
-        .iter()
-        .map(|c| c.trim().to_string())
-        .filter(|c| !c.is_empty())
-        .collect();
+    let cameras = trimmed(&args.cameras);
     let ds = reader.open(&Selection {
         cameras: (!cameras.is_empty()).then_some(cameras),
         filter_key: args.filter_key.clone(),
@@ -158,16 +153,7 @@ pub fn import_robomimic(args: &ImportSpec, progress: &dyn Progress) -> Result<Im
 
 /// Episode file names sort like robomimic's integer order (`demo_2` before `demo_10`).
 fn episode_stem(task: &str, demo: &str) -> String {
-    let task: String = task
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
+    let task = file_safe(task);
     match demo
         .strip_prefix("demo_")
         .and_then(|n| n.parse::<u64>().ok())

@@ -4,7 +4,7 @@ use heetr_data::Modality;
 use heetr_env::Split;
 
 use crate::error::{CollectError, Result};
-use crate::output::ensure_writable;
+use crate::output::{ensure_writable, trimmed};
 use crate::plan::Preset;
 use crate::suite::Suite;
 
@@ -107,12 +107,7 @@ pub(crate) fn settings(c: &CollectSpec) -> Result<Settings> {
     if c.workers == 0 {
         return bad("--workers must be at least 1".into());
     }
-    let cameras: Vec<String> = c
-        .cameras
-        .iter()
-        .map(|c| c.trim().to_string())
-        .filter(|c| !c.is_empty())
-        .collect();
+    let cameras = trimmed(&c.cameras);
     if cameras.is_empty() {
         return bad(format!(
             "--camera is empty; name at least one camera, e.g. {}",
