@@ -2,6 +2,7 @@
 # Reproduce the paper's Figure 2 (Meta-World ML45, section 3) through `heetr sweep`.
 #
 #   scripts/figure2.sh [--budget tiny|cpu|paper] [--launcher local|slurm] [--seeds N] [--out DIR]
+#                      [--tasks T1,T2] [--pretrain-steps N] [--cell-steps N] [--device D]
 #                      [-j K] [--plot-only] [-- EXTRA `heetr sweep run` FLAGS]
 #
 # Steps: collect (reused when already there) -> write DIR/figure2.toml (the sweep spec) ->
@@ -13,10 +14,14 @@
 #   tiny   1 target task (door-lock), 5 demos, 2 cells (no pretraining, HEETR), tiny model and
 #          10-step runs, 2 eval episodes of at most 40 steps: a smoke test of minutes.
 #   cpu    door-lock and box-close, 10 demos, all three methods, the small encoder, 600 pretraining
-#          and 300 fine-tuning steps at batch 8, 3 seeds, 10 eval episodes of <= 250 steps: ~2 h on 2 cores.
+#          and 300 fine-tuning steps at batch 8, 3 seeds, 10 eval episodes of <= 250 steps: 55 min on
+#          the loaded 2-core development machine (collection 9 min, each cell 2-3 min).
 #   paper  5 target tasks x {5,10,25,50,75} demos x 3 methods x 10 seeds, configs/metaworld/*.toml
 #          (15 epochs pretraining, 10 epochs of 500 batches of 256 windows of length 30 at lr 5e-4
-#          per cell), 50 eval episodes: a cluster job (`--launcher slurm -- --gpus 1 ...`).
+#          per cell), 50 eval episodes: a cluster job (`--launcher slurm --device cuda -- --gpus 1 ...`
+#          with a heetr built `--features cuda`, docs/TRAINING.md "GPUs").
+# --tasks (target tasks, e.g. door-lock-v3), --pretrain-steps and --cell-steps override the budget's;
+# --device (default cpu: cpu, cuda[:N], wgpu[:N]) is where every training and eval policy runs.
 # Rerunning is idempotent: finished cells are skipped, failed ones rerun (`heetr sweep status`).
 # With --launcher slurm the script returns once everything is submitted (nothing has to stay
 # running); run it again with --plot-only when `heetr sweep status DIR/figure2.toml` shows done.
@@ -25,36 +30,41 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
 BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR=1 PLOT_ONLY=0 EXTRA=()
+TASKS_OPT="" PRE_OPT="" CELL_OPT="" DEVICE=cpu
 while [ $# -gt 0 ]; do
   case "$1" in
+    --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--pretrain-steps|--cell-steps|--device)
+      [ $# -ge 2 ] || { echo "figure2.sh: $1 needs a value" >&2; exit 2; } ;;
+  esac
+  case "$1" in
     --budget) BUDGET=$2; shift 2 ;;
+    --tasks) TASKS_OPT=$2; shift 2 ;;
+    --pretrain-steps) PRE_OPT=$2; shift 2 ;;
+    --cell-steps) CELL_OPT=$2; shift 2 ;;
+    --device) DEVICE=$2; shift 2 ;;
     --launcher) LAUNCHER=$2; shift 2 ;;
     --seeds) SEEDS=$2; shift 2 ;;
     --out) OUT=$2; shift 2 ;;
     -j|--parallel) PAR=$2; shift 2 ;;
     --plot-only) PLOT_ONLY=1; shift ;;
     --) shift; EXTRA=("$@"); break ;;
-    -h|--help) sed -n 2,24p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,28p "$0"; exit 0 ;;
     *) echo "figure2.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done
 case "$BUDGET" in tiny|cpu|paper) ;; *) echo "figure2.sh: --budget must be tiny, cpu or paper" >&2; exit 2 ;; esac
 case "$LAUNCHER" in local|slurm) ;; *) echo "figure2.sh: --launcher must be local or slurm" >&2; exit 2 ;; esac
+source "$ROOT/scripts/lib/common.sh"
+check_device "$DEVICE"
+for v in "$PRE_OPT" "$CELL_OPT" "$SEEDS"; do
+  [[ -z $v || $v =~ ^[1-9][0-9]*$ ]] || { echo "figure2.sh: steps and --seeds must be positive integers (got '$v')" >&2; exit 2; }
+done
 OUT=${OUT:-runs/figure2-$BUDGET}
-HEETR=${HEETR:-}
-if [ -z "$HEETR" ]; then
-  # Real budgets train in release (1.8x the dev profile's speed, docs/BENCHMARKS.md: burn's generic kernels are
-  # instantiated in our crates); the tiny smoke test reuses the dev build the tests made.
-  PROFILE=release; [ "$BUDGET" = tiny ] && PROFILE=debug
-  cargo build -q -p heetr-cli $([ "$PROFILE" = release ] && echo --release)
-  HEETR="${CARGO_TARGET_DIR:-$ROOT/target}/$PROFILE/heetr"
-fi
-PY=${HEETR_PYTHON:-$ROOT/.venv/bin/python}
+heetr_binary "$BUDGET"
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
 DATA=$OUT/data
 SPEC=$OUT/figure2.toml
-step() { echo "==> $* [$(date +%H:%M:%S)]"; }
 
 # ---------------------------------------------------------------- budget
 case "$BUDGET" in
@@ -74,6 +84,17 @@ case "$BUDGET" in
     METHODS='"no-pretraining", "no-video", "heetr"'; PRETRAINS="heetr no-video"
     SFX=""; PRE_STEPS=""; CELL_STEPS=""; EPISODES=50; MAX_STEPS=500; STEPSET="" ;;
 esac
+if [ -n "$TASKS_OPT" ]; then
+  TASKS=""
+  for t in ${TASKS_OPT//,/ }; do
+    [[ $t == *-v3 ]] || t=$t-v3
+    [[ " door-lock-v3 door-unlock-v3 hand-insert-v3 bin-picking-v3 box-close-v3 " == *" $t "* ]] ||
+      { echo "figure2.sh: --tasks: $t is not a Figure 2 target task" >&2; exit 2; }
+    TASKS="${TASKS:+$TASKS, }\"$t\""
+  done
+fi
+PRE_STEPS=${PRE_OPT:-$PRE_STEPS}; CELL_STEPS=${CELL_OPT:-$CELL_STEPS}
+STEPSET="\"train.device=$DEVICE\"${STEPSET:+, $STEPSET}"
 SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))
 
 # ---------------------------------------------------------------- collect
@@ -156,7 +177,7 @@ set = ['datasets.0.filter.tasks=["{task}"]', "datasets.0.filter.shortest={demos}
 [eval]
 episodes = $EPISODES
 max_steps = $MAX_STEPS
-args = ["--seed", "{seed}", "--python", "$PY"]
+args = ["--seed", "{seed}", "--device", "$DEVICE", "--python", "$PY"]
 EOF
 } > "$SPEC.tmp"
 mv "$SPEC.tmp" "$SPEC"

@@ -1,6 +1,8 @@
 #!/usr/bin/env python3
 """Draw Figure 2 from `heetr sweep aggregate`'s figure2.json: one panel per target task, success
 rate against the number of demos, one curve per method with a band of +- one std over seeds.
+Where the evals measured it, a second row shows the action MSE on the expert's trajectories
+(lower is better; dashed: a policy that always acts 0).
 
     .venv/bin/python scripts/plot_figure2.py runs/figure2-cpu/figure2.json --out runs/figure2-cpu/figure2
 
@@ -27,7 +29,10 @@ def main():
     tasks = fig_data["tasks"]
     methods = fig_data["methods"]
     n = len(tasks)
-    fig, axes = plt.subplots(1, n, figsize=(max(3.2 * n, 6.0), 3.4), squeeze=False, sharey=True)
+    mse = any(p.get("action_mse_mean") is not None for p in fig_data["points"])
+    rows = 2 if mse else 1
+    fig, axes = plt.subplots(rows, n, figsize=(max(3.2 * n, 6.0), 3.4 * rows), squeeze=False,
+                             sharey="row")
     for ax, task in zip(axes[0], tasks):
         for k, (name, label) in enumerate(methods):
             pts = [p for p in fig_data["points"]
@@ -48,6 +53,29 @@ def main():
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("success rate")
+    if mse:
+        for ax, task in zip(axes[1], tasks):
+            zero = {}
+            for k, (name, label) in enumerate(methods):
+                pts = [p for p in fig_data["points"] if p["task"] == task and p["method"] == name
+                       and p.get("action_mse_mean") is not None]
+                pts.sort(key=lambda p: p["demos"])
+                for p in pts:
+                    if p.get("zero_action_mse") is not None:
+                        zero[p["demos"]] = p["zero_action_mse"]
+                if pts:
+                    ax.errorbar([p["demos"] for p in pts], [p["action_mse_mean"] for p in pts],
+                                yerr=[p["action_mse_std"] for p in pts], marker="o", capsize=3,
+                                color=f"C{k}", label=label)
+            if zero:
+                xs = sorted(zero)
+                ax.plot(xs, [zero[x] for x in xs], "k--", marker="_", label="always 0")
+            ax.set_xlabel("demos")
+            ax.set_xticks(fig_data["demos"])
+            ax.set_ylim(bottom=0.0)
+            ax.grid(alpha=0.3)
+        axes[1][0].set_ylabel("action MSE on expert trajectories")
+        axes[1][-1].legend(fontsize=7, loc="best")
     if axes[0][-1].get_legend_handles_labels()[0]:
         axes[0][-1].legend(fontsize=8, loc="best")
     ns = sorted({p["n"] for p in fig_data["points"]})

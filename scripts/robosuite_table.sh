@@ -73,21 +73,14 @@ for t in ${TASKS//,/ }; do
 done
 [ ${#TASKLIST[@]} -gt 0 ] || read -r -a TASKLIST <<<"$ALL_TASKS"
 
+source "$ROOT/scripts/lib/common.sh"
+check_device "$DEVICE"
 OUT=${OUT:-runs/robosuite-$BUDGET}
-HEETR=${HEETR:-}
-if [ -z "$HEETR" ]; then
-  # The paper budget trains in release (1.8x the dev profile, as scripts/figure2.sh); the tiny
-  # smoke test reuses the dev build the tests made.
-  PROFILE=release; [ "$BUDGET" = tiny ] && PROFILE=debug
-  cargo build -q -p heetr-cli $([ "$PROFILE" = release ] && echo --release)
-  HEETR="${CARGO_TARGET_DIR:-$ROOT/target}/$PROFILE/heetr"
-fi
-PY=${HEETR_PYTHON:-$ROOT/.venv/bin/python}
+heetr_binary "$BUDGET"
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
 DATA=$OUT/data
 SPEC=$OUT/robosuite_table.toml
-step() { echo "==> $* [$(date +%H:%M:%S)]"; }
 
 # ---------------------------------------------------------------- budget
 case "$BUDGET" in
@@ -99,7 +92,6 @@ case "$BUDGET" in
     DEMOS=75; NSEEDS=${SEEDS:-5}; CONFIG=configs/robosuite/bc.toml; EVAL_WORKERS=4
     EPISODES=${EPISODES:-50}; MAX_STEPS=700; CSET="" ;;
 esac
-[[ $DEVICE =~ ^(cpu|cuda|wgpu)(:[0-9]+)?$ ]] || usage "--device must be cpu, cuda[:N] or wgpu[:N] (got '$DEVICE')"
 CSET="\"train.device=$DEVICE\"${CSET:+, $CSET}"
 SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))
 TASKS_TOML=$(printf '"%s", ' "${TASKLIST[@]}"); TASKS_TOML=${TASKS_TOML%, }

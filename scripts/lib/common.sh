@@ -1,0 +1,26 @@
+# Shared by the reproduction scripts (figure2.sh, robosuite_table.sh): source it, don't run it.
+
+# step MESSAGE: a progress line with the wall-clock time.
+step() { echo "==> $* [$(date +%H:%M:%S)]"; }
+
+# heetr_binary BUDGET: the heetr to run, in HEETR. Given HEETR is used as is; otherwise heetr-cli
+# is built, release for real budgets (1.8x the dev profile's speed, docs/BENCHMARKS.md: burn's
+# generic kernels are instantiated in our crates), dev for the tiny smoke test (the build the
+# tests made).
+heetr_binary() {
+  if [ -z "${HEETR:-}" ]; then
+    local profile=release
+    [ "$1" = tiny ] && profile=debug
+    cargo build -q -p heetr-cli $([ "$profile" = release ] && echo --release)
+    HEETR="${CARGO_TARGET_DIR:-$ROOT/target}/$profile/heetr"
+  fi
+  PY=${HEETR_PYTHON:-$ROOT/.venv/bin/python}
+}
+
+# check_device NAME: cpu, cuda[:N] or wgpu[:N] (heetr checks again that it was built for it).
+check_device() {
+  [[ $1 =~ ^(cpu|cuda|wgpu)(:[0-9]+)?$ ]] || {
+    echo "$(basename "$0"): --device must be cpu, cuda[:N] or wgpu[:N] (got '$1')" >&2
+    exit 2
+  }
+}
