@@ -92,3 +92,74 @@ def test_lift_expert_succeeds(variation):
             break
     env.close()
     assert ok
+
+
+CAMS = ["agentview", "robot0_eye_in_hand"]
+
+
+def _lift(c, size=32):
+    c.call({"op": "make", "suite": "robosuite", "task": "Lift", "cameras": CAMS, "height": size, "width": size,
+            "max_steps": 700})
+
+
+def _episode(c, variation, steps):
+    """Images, proprio and expert actions of `steps` expert steps from variation `variation`."""
+    _, b = c.call({"op": "reset", "split": "train", "variation": variation, "expert": True})
+    out = [b]
+    for _ in range(steps):
+        _, b = c.step(b["expert_action"], expert=True)
+        out.append(b)
+    return out
+
+
+def _first_difference(a, b):
+    for t, (x, y) in enumerate(zip(a, b)):
+        for k in x:
+            if x[k].tobytes() != y[k].tobytes():
+                return t, k
+    return None
+
+
+def test_an_episode_depends_only_on_its_variation():
+    """The same variation gives the same bytes (images, proprio, expert actions) after another
+    variation in between, after a second `make` replaced the server's env (as `heetr collect` and
+    `heetr eval` do: a probe make, then the worker's), and in a fresh server. Before the fix the
+    replaced env's render context freed the new one's GL objects: every image was uninitialised
+    memory, different in every run."""
+    a = Client()
+    try:
+        a.call({"op": "hello", "gl": True})
+        _lift(a)
+        _lift(a)  # replaces the first env
+        first = _episode(a, 0, 6)
+        _episode(a, 1, 3)
+        again = _episode(a, 0, 6)
+    finally:
+        a.close()
+    b = Client()
+    try:
+        _lift(b)
+        fresh = _episode(b, 0, 6)
+    finally:
+        b.close()
+    assert _first_difference(first, again) is None
+    assert _first_difference(first, fresh) is None
+    # and the image is a real render: the table top fills most of agentview
+    assert first[0]["image/agentview"].mean() > 100 and first[0]["image/agentview"].std() > 10
+
+
+def test_garbage_collection_does_not_break_rendering():
+    """The render context that robosuite's hard reset drops (in a reference cycle) is freed by the
+    suite in its own GL context: a later garbage collection leaves the live renders alone."""
+    import gc
+
+    from heetr_env.suites import robosuite as rs
+
+    env = rs.make_raw("Lift", ["agentview"], 32, 32)
+    try:
+        before = rs.seeded_reset(env, "train", 0)["agentview_image"].copy()
+        gc.collect()
+        after = rs.seeded_reset(env, "train", 0)["agentview_image"].copy()
+    finally:
+        rs.close_raw(env)
+    assert np.array_equal(before, after)

@@ -12,7 +12,11 @@ Choices (docs/ENV_PROTOCOL.md, section "robosuite"):
 - one hard reset right after `make` (it rebuilds the sim with the fast-render XML: no MSAA, no
   shadows, no reflections), then soft resets only (`hard_reset = False`);
 - images come from robosuite's own offscreen renderer with `IMAGE_CONVENTION = "opencv"`, which
-  is upright; no camera is rotated;
+  is upright; no camera is rotated. robosuite never makes its GL context current before it
+  renders, and a render context it drops frees its GL objects by id in whichever context is
+  current, then releases the thread's context (see `free_render_context`): so the suite frees
+  every render context itself, in its own GL context, and makes the env's context current before
+  every reset and step;
 - proprio (9-d, robomimic's low-dim choice) = eef position (3) + eef quaternion xyzw (4) +
   gripper joint positions (2); the object state never leaves the server;
 - success = `env._check_success()`; the scripted experts (heetr_env.robosuite_experts) read the
@@ -134,16 +138,59 @@ def make_raw(task: str, cameras: list[str], height: int = 84, width: int = 84, h
     )
     if fast_render and cameras:
         env.set_xml_processor(fast_render_xml)
+    # The hard reset builds a new sim and render context but (renderer != "mujoco") never frees
+    # the ones `make` built: they would wait in a reference cycle for Python's garbage collector,
+    # whose __del__ then deletes the live context's framebuffer and textures. Free them now.
+    free_render_context(render_context(env))
     env.reset()  # the one hard reset (applies the XML processor)
     env.hard_reset = False
     return env
+
+
+def render_context(env):
+    """robosuite's offscreen render context of `env` (None without cameras)."""
+    sim = getattr(env, "sim", None)
+    return getattr(sim, "_render_context_offscreen", None) if sim is not None else None
+
+
+def free_render_context(rc) -> None:
+    """Free a robosuite render context in its own GL context, once.
+
+    robosuite leaves this to `MjRenderContext.__del__`, which runs `mjr_freeContext` (glDelete* of
+    the context's framebuffer, renderbuffers and textures, by id) in whichever GL context is
+    current at that moment, and then `eglReleaseThread`, which leaves no context current. Two envs
+    of one model have the same ids, so dropping one env (the server's `make` replaces its env;
+    the garbage collector finds the context a hard reset dropped) broke the other's renders into
+    reads of uninitialised memory: different images in every run. Freed here first, `__del__`
+    finds nothing left to free.
+    """
+    gl = getattr(rc, "gl_ctx", None) if rc is not None else None
+    if gl is None or not getattr(gl, "_context", None):
+        return
+    gl.make_current()
+    rc.con.free()
+    gl.free()
+
+
+def make_current(env) -> None:
+    """Make `env`'s GL context current: robosuite renders into whichever context is current."""
+    rc = render_context(env)
+    if rc is not None:
+        rc.gl_ctx.make_current()
 
 
 def seeded_reset(env, split: str, index: int) -> dict:
     """Soft reset to variation `index` of `split`; returns robosuite's observation dict."""
     fresh = np.random.default_rng(variation_seed(split, index))
     env.rng.bit_generator.state = fresh.bit_generator.state  # in place: samplers hold env.rng
+    make_current(env)
     return env.reset()
+
+
+def close_raw(env) -> None:
+    """Close an env of `make_raw`, its render context freed in its own GL context first."""
+    free_render_context(render_context(env))
+    env.close()
 
 
 def proprio_of(obs: dict) -> np.ndarray:
@@ -232,6 +279,7 @@ class RobosuiteEnv:
         if self.t >= self.max_steps:
             raise EnvError("state_error", f"episode is over (max_steps {self.max_steps} reached); reset first")
         a = np.clip(action, -1.0, 1.0).astype(np.float64)
+        make_current(self.env)
         obs, reward, _done, _info = self.env.step(a)
         self.obs = obs
         self.t += 1
@@ -245,7 +293,7 @@ class RobosuiteEnv:
 
     def close(self) -> None:
         try:
-            self.env.close()
+            close_raw(self.env)
         except Exception:  # noqa: BLE001
             pass
 
