@@ -342,6 +342,39 @@ fn robosuite_lift_episode_validates_and_resumes() {
     let again = ok(&heetr(&args));
     assert!(again.contains("1 already there"), "{again}");
     assert!(again.contains("rolled out 0 steps"), "{again}");
+
+    // determinism: another run with the same seed (same dataset name) writes the same bytes.
+    // Its server makes the env twice (the camera probe, then the worker's make), which once left
+    // every image uninitialised memory.
+    let out_b = tmp.path().join("b/lift");
+    let out_b_s = out_b.to_str().unwrap();
+    let args_b: Vec<&str> = args
+        .iter()
+        .map(|&a| if a == out_s { out_b_s } else { a })
+        .collect();
+    ok(&heetr(&args_b));
+    let files_b = episodes(&out_b);
+    assert_eq!(files_b.len(), 1, "{files_b:?}");
+    assert_eq!(files[0].file_name(), files_b[0].file_name());
+    let (da, db) = (
+        r.decode().unwrap(),
+        EpisodeReader::open(&files_b[0]).unwrap().decode().unwrap(),
+    );
+    for (cam, (fa, fb)) in da.frames.iter().zip(&db.frames).enumerate() {
+        let first = fa.iter().zip(fb).position(|(x, y)| x != y);
+        assert!(
+            first.is_none(),
+            "camera {cam}: frames differ from byte {first:?}"
+        );
+    }
+    assert_eq!(da.proprio, db.proprio);
+    assert_eq!(da.action, db.action);
+    assert_eq!(da.goals, db.goals);
+    assert_eq!(da.meta.info, db.meta.info);
+    assert!(
+        std::fs::read(&files[0]).unwrap() == std::fs::read(&files_b[0]).unwrap(),
+        "same seed, same settings: the episode files differ"
+    );
 }
 
 #[test]
