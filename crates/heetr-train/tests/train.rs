@@ -12,6 +12,7 @@ use heetr_train::{Mode, Observer, Progress, Quiet, Run, TrainError};
 
 #[test]
 fn loss_decreases_and_the_run_dir_is_complete() {
+    let _g = serial();
     let f = Fixture::new();
     let cfg = f.config("c.toml", &f.tiny());
     let out = f.path("run");
@@ -69,6 +70,7 @@ fn loss_decreases_and_the_run_dir_is_complete() {
 
 #[test]
 fn resume_equals_uninterrupted() {
+    let _g = serial();
     let f = Fixture::new();
     let cfg = f.config("c.toml", &f.tiny());
     let (a, b) = (f.path("a"), f.path("b"));
@@ -86,10 +88,7 @@ fn resume_equals_uninterrupted() {
     req.resume = true;
     let run = Run::prepare(&req).unwrap();
     assert_eq!(run.start_step(), 4);
-    let s = {
-        let _g = serial();
-        run.train(&mut Quiet).unwrap()
-    };
+    let s = run.train(&mut Quiet).unwrap();
     assert_eq!((s.steps, s.steps_run), (12, 8));
     let resumed = metrics_without_timing(&b);
     assert_eq!(resumed.len(), full.len());
@@ -130,15 +129,13 @@ impl Observer for StopAt {
 
 #[test]
 fn a_stop_request_checkpoints_where_it_is_and_resume_equals_uninterrupted() {
+    let _g = serial();
     let f = Fixture::new();
     let cfg = f.config("c.toml", &f.tiny());
     let (a, b) = (f.path("a"), f.path("b"));
     train(&request(Mode::Pretrain, Some(cfg.clone()), a.clone(), &[]));
     let run = Run::prepare(&request(Mode::Pretrain, Some(cfg), b.clone(), &[])).unwrap();
-    let e = {
-        let _g = serial();
-        run.train(&mut StopAt { at: 6, done: 0 }).err().unwrap()
-    };
+    let e = run.train(&mut StopAt { at: 6, done: 0 }).err().unwrap();
     // Step 6 is between the every-4 checkpoints: the stop writes its own.
     assert!(matches!(e, TrainError::Interrupted { step: 6, .. }), "{e}");
     assert!(e.to_string().contains("--resume"), "{e}");
@@ -147,15 +144,13 @@ fn a_stop_request_checkpoints_where_it_is_and_resume_equals_uninterrupted() {
     req.resume = true;
     let run = Run::prepare(&req).unwrap();
     assert_eq!(run.start_step(), 6);
-    {
-        let _g = serial();
-        run.train(&mut Quiet).unwrap();
-    }
+    run.train(&mut Quiet).unwrap();
     assert_eq!(metrics_without_timing(&a), metrics_without_timing(&b));
 }
 
 #[test]
 fn the_mixture_draws_datasets_in_proportion() {
+    let _g = serial();
     let f = Fixture::new();
     let cfg = f.config("c.toml", &f.tiny());
     let out = f.path("run");
@@ -210,6 +205,7 @@ fn group_values(m: &Heetr, g: &Group) -> Vec<Vec<f32>> {
 
 #[test]
 fn finetune_keeps_frozen_groups_and_loads_strictly() {
+    let _g = serial();
     let f = Fixture::new();
     let cfg = f.config("c.toml", &f.tiny());
     let pre = f.path("pre");
@@ -301,6 +297,7 @@ transformer = "all-but-last-1"
 
 #[test]
 fn finetune_without_init_is_a_config_error() {
+    let _g = serial();
     let f = Fixture::new();
     let cfg = f.config("c.toml", &f.tiny());
     let e = Run::prepare(&request(Mode::Finetune, Some(cfg), f.path("x"), &[]))
@@ -312,6 +309,7 @@ fn finetune_without_init_is_a_config_error() {
 
 #[test]
 fn divergence_stops_with_a_clear_message_and_keeps_the_checkpoint() {
+    let _g = serial();
     let f = Fixture::new();
     let cfg = f.config("c.toml", &f.tiny());
     let out = f.path("run");
@@ -327,10 +325,7 @@ fn divergence_stops_with_a_clear_message_and_keeps_the_checkpoint() {
         ],
     ))
     .unwrap();
-    let e = {
-        let _g = serial();
-        run.train(&mut Quiet).expect_err("must diverge").to_string()
-    };
+    let e = run.train(&mut Quiet).expect_err("must diverge").to_string();
     assert!(
         e.contains("diverged") && e.contains("last good checkpoint"),
         "{e}"

@@ -123,15 +123,16 @@ pub fn request(mode: Mode, config: Option<PathBuf>, out: PathBuf, sets: &[&str])
     }
 }
 
-/// burn-flex keeps one RNG per process: tests that train in parallel threads would draw from
-/// each other's stream. Training tests hold this lock.
+/// burn-flex keeps one RNG per process: tests that train, or build or load a model (which draws
+/// initial weights before loading), in parallel threads would draw from each other's stream.
+/// Every such test holds this lock for its whole body.
 pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Prepares and trains; the caller holds [`serial`].
 pub fn train(req: &RunRequest) -> Summary {
-    let _g = serial();
     Run::prepare(req).unwrap().train(&mut Quiet).unwrap()
 }
 
