@@ -27,7 +27,7 @@
 #          with a heetr built for the GPU (`cargo build --release -p heetr-cli --features cuda`,
 #          HEETR=target/release/heetr) and `--device cuda` (docs/TRAINING.md, "GPUs").
 #          Collection (675 demos, ~90k env steps with 2 cameras) runs here before the submission:
-#          ~70 min with the default 2 env servers; HEETR_COLLECT_WORKERS=K runs K.
+#          ~1.9 h with the default 2 env servers on 2 cores; HEETR_COLLECT_WORKERS=K runs K.
 # HEETR=PATH runs that heetr binary (default: build heetr-cli, release for paper, dev for tiny).
 # --tasks picks a subset (canonical names: Lift Stack Door PickPlaceCan PickPlaceMilk
 # PickPlaceBread PickPlaceCereal NutAssemblySquare NutAssemblyRound); --episodes overrides the
