@@ -15,18 +15,7 @@ pub(crate) fn dataset_name(dir: &Path) -> String {
     file_safe(&raw)
 }
 
-/// `s` with every character outside `[A-Za-z0-9_-]` replaced by `_` (dataset and file names).
-pub(crate) fn file_safe(s: &str) -> String {
-    s.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
-}
+pub(crate) use heetr_data::file_safe;
 
 /// The non-empty names of a comma-separated list flag, trimmed (`--camera a, b,`).
 pub(crate) fn trimmed(list: &[String]) -> Vec<String> {

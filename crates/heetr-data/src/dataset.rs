@@ -313,6 +313,20 @@ fn write_manifest(path: &Path, episodes: &[ManifestEntry]) -> Result<()> {
     write_atomic(path, text.as_bytes())
 }
 
+/// `s` with every character outside `[A-Za-z0-9_-]` replaced by `_`: dataset, episode and
+/// video file names made from task or run names.
+pub fn file_safe(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
 /// Temp file, fsync, rename: readers see the old file or the new one, never half of one.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;

@@ -30,7 +30,7 @@ pub mod sampler;
 pub mod validate;
 
 pub use cache::EpisodeCache;
-pub use dataset::{write_atomic, Dataset, Filter, ManifestEntry, ManifestState};
+pub use dataset::{file_safe, write_atomic, Dataset, Filter, ManifestEntry, ManifestState};
 pub use error::{DataError, Result};
 pub use meta::{
     CameraRole, CameraSpec, EpisodeInfo, EpisodeMeta, Modality, PolicyInfo, Presence, VectorSpec,

@@ -535,7 +535,8 @@ pub fn evaluate(
                                     v.set_goal(&img.data);
                                 }
                             }
-                            let file = format!("{}-ep{:03}.gif", sanitize(name), job.index);
+                            let file =
+                                format!("{}-ep{:03}.gif", heetr_data::file_safe(name), job.index);
                             v.write_gif(&spec.out.join(&file), info.control_hz.min(30.0))?;
                             video_path = Some(file);
                         }
@@ -679,16 +680,4 @@ pub fn checkpoint_groups(paths: &[PathBuf], best: bool) -> Result<Vec<(String, P
         }
     }
     Ok(groups)
-}
-
-fn sanitize(s: &str) -> String {
-    s.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
 }
