@@ -184,20 +184,11 @@ mv "$SPEC.tmp" "$SPEC"
 echo "sweep spec: $SPEC"
 
 # ---------------------------------------------------------------- run
-if [ "$PLOT_ONLY" = 0 ]; then
-  step "heetr sweep run ($LAUNCHER, $PAR at a time)"
-  "$HEETR" sweep run "$SPEC" --launcher "$LAUNCHER" -j "$PAR" "${EXTRA[@]}"
-  if [ "$LAUNCHER" = slurm ]; then
-    echo "submitted; when \`$HEETR sweep status $SPEC\` shows every job done:"
-    echo "  scripts/figure2.sh --budget $BUDGET --out $OUT --plot-only"
-    exit 0
-  fi
-fi
+[ "$PLOT_ONLY" = 1 ] || run_sweep "$SPEC" "$LAUNCHER" "$PAR" "scripts/figure2.sh --budget $BUDGET --out $OUT --plot-only" "${EXTRA[@]}"
 
 # ---------------------------------------------------------------- aggregate + plot
 step "aggregate + plot"
-"$HEETR" sweep status "$SPEC" | tail -1
-"$HEETR" sweep aggregate "$SPEC"
+aggregate "$SPEC"
 if "$PY" -c 'import matplotlib' 2>/dev/null; then
   "$PY" scripts/plot_figure2.py "$OUT/figure2.json" --out "$OUT/figure2"
 else

@@ -141,19 +141,10 @@ mv "$SPEC.tmp" "$SPEC"
 echo "sweep spec: $SPEC"
 
 # ---------------------------------------------------------------- run
-if [ "$TABLE_ONLY" = 0 ]; then
-  step "heetr sweep run ($LAUNCHER, $PAR at a time)"
-  "$HEETR" sweep run "$SPEC" --launcher "$LAUNCHER" -j "$PAR" "${EXTRA[@]}"
-  if [ "$LAUNCHER" = slurm ]; then
-    echo "submitted; when \`$HEETR sweep status $SPEC\` shows every job done:"
-    echo "  scripts/robosuite_table.sh --budget $BUDGET --out $OUT${TASKS:+ --tasks $TASKS}${SEEDS:+ --seeds $SEEDS}${EPISODES_OPT:+ --episodes $EPISODES_OPT} --table-only"
-    exit 0
-  fi
-fi
+[ "$TABLE_ONLY" = 1 ] || run_sweep "$SPEC" "$LAUNCHER" "$PAR" "scripts/robosuite_table.sh --budget $BUDGET --out $OUT${TASKS:+ --tasks $TASKS}${SEEDS:+ --seeds $SEEDS}${EPISODES_OPT:+ --episodes $EPISODES_OPT} --table-only" "${EXTRA[@]}"
 
 # ---------------------------------------------------------------- the table
 step "aggregate"
-"$HEETR" sweep status "$SPEC" | tail -1
-"$HEETR" sweep aggregate "$SPEC"
+aggregate "$SPEC"
 echo
 cat "$OUT/robosuite_table.md"

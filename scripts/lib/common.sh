@@ -24,3 +24,24 @@ check_device() {
     exit 2
   }
 }
+
+# run_sweep SPEC LAUNCHER PAR FINISH_CMD [EXTRA...]: `heetr sweep run`; with the Slurm launcher it
+# returns after submission, saying to run FINISH_CMD once `heetr sweep status` shows all done,
+# and exits the calling script (nothing has to stay running).
+run_sweep() {
+  local spec=$1 launcher=$2 par=$3 finish=$4
+  shift 4
+  step "heetr sweep run ($launcher, $par at a time)"
+  "$HEETR" sweep run "$spec" --launcher "$launcher" -j "$par" "$@"
+  if [ "$launcher" = slurm ]; then
+    echo "submitted; when \`$HEETR sweep status $spec\` shows every job done:"
+    echo "  $finish"
+    exit 0
+  fi
+}
+
+# aggregate SPEC: the status line, then `heetr sweep aggregate` (csv, json, md).
+aggregate() {
+  "$HEETR" sweep status "$1" | tail -1
+  "$HEETR" sweep aggregate "$1"
+}
