@@ -134,7 +134,6 @@ pub struct RobosuiteArgs {
 pub fn run(cmd: CollectCmd) -> Result<()> {
     let spec = match cmd {
         CollectCmd::Metaworld(a) => CollectSpec {
-            suite: Suite::Metaworld,
             tasks: a.tasks,
             benchmark: a.benchmark,
             preset: a.preset.map(|p| match p {

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import importlib
 
+import numpy as np
+
 SUITES = {"metaworld": "heetr_env.suites.metaworld", "robosuite": "heetr_env.suites.robosuite"}
 
 
@@ -19,6 +21,19 @@ class EnvError(Exception):
         super().__init__(message)
         self.kind = kind
         self.message = message
+
+
+def check_step(obs, t: int, max_steps: int, action, dim: int, what: str) -> None:
+    """The checks every suite's `step` makes before touching its env: reset first, a finite
+    `dim`-d action, the episode not over. `what` names the action space in the message."""
+    if obs is None:
+        raise EnvError("state_error", "step before reset")
+    if action.shape != (dim,):
+        raise EnvError("bad_request", f"{what} actions are {dim}-d, got shape {list(action.shape)}")
+    if not np.all(np.isfinite(action)):
+        raise EnvError("bad_request", f"action has a non-finite value: {action.tolist()}")
+    if t >= max_steps:
+        raise EnvError("state_error", f"episode is over (max_steps {max_steps} reached); reset first")
 
 
 def load_suite(name: str):

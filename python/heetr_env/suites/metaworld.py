@@ -26,7 +26,7 @@ import metaworld
 from metaworld import env_dict
 
 from ..experts import MetaWorldExpert
-from . import EnvError
+from . import EnvError, check_step
 
 SUITE = "metaworld"
 CONTROL_HZ = 80.0  # frame_skip 5 x timestep 0.0025 s
@@ -217,14 +217,7 @@ class MetaWorldEnv:
         return header, blobs
 
     def step(self, action: np.ndarray, want_expert: bool):
-        if self.obs is None:
-            raise EnvError("state_error", "step before reset")
-        if action.shape != (4,):
-            raise EnvError("bad_request", f"Meta-World actions are 4-d, got shape {list(action.shape)}")
-        if not np.all(np.isfinite(action)):
-            raise EnvError("bad_request", f"action has a non-finite value: {action.tolist()}")
-        if self.t >= self.max_steps:
-            raise EnvError("state_error", f"episode is over (max_steps {self.max_steps} reached); reset first")
+        check_step(self.obs, self.t, self.max_steps, action, 4, "Meta-World")
         a = np.clip(action, -1.0, 1.0).astype(np.float32)
         obs, reward, _terminated, truncated, info = self.env.step(a)
         self.obs = obs

@@ -33,7 +33,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import EnvError  # noqa: E402
+from . import EnvError, check_step  # noqa: E402
 
 SUITE = "robosuite"
 CONTROL_HZ = 20.0
@@ -270,14 +270,7 @@ class RobosuiteEnv:
         return header, blobs
 
     def step(self, action: np.ndarray, want_expert: bool):
-        if self.obs is None:
-            raise EnvError("state_error", "step before reset")
-        if action.shape != (7,):
-            raise EnvError("bad_request", f"robosuite (Panda OSC_POSE) actions are 7-d, got shape {list(action.shape)}")
-        if not np.all(np.isfinite(action)):
-            raise EnvError("bad_request", f"action has a non-finite value: {action.tolist()}")
-        if self.t >= self.max_steps:
-            raise EnvError("state_error", f"episode is over (max_steps {self.max_steps} reached); reset first")
+        check_step(self.obs, self.t, self.max_steps, action, 7, "robosuite (Panda OSC_POSE)")
         a = np.clip(action, -1.0, 1.0).astype(np.float64)
         make_current(self.env)
         obs, reward, _done, _info = self.env.step(a)
