@@ -34,7 +34,8 @@ struct Manifest {
     episodes: Vec<ManifestEntry>,
 }
 
-/// Which episodes of a dataset to use. Applied in this order: tasks, shortest, random, max.
+/// Which episodes of a dataset to use. Applied in this order: tasks and `only_successful`, then
+/// per task `shortest` and `random`, then `max_episodes` (balanced across tasks).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Filter {
@@ -50,7 +51,9 @@ pub struct Filter {
     /// Seed of `random`.
     #[serde(default)]
     pub random_seed: u64,
-    /// At most this many episodes in all (first by file name).
+    /// At most this many episodes in all, balanced across tasks: taken round-robin, one episode
+    /// of each task in turn (tasks by name, each task's episodes by file name), so a cap never
+    /// drops a task. A cap smaller than the number of tasks is an error.
     #[serde(default)]
     pub max_episodes: Option<usize>,
     /// Keep only successful episodes.
@@ -213,7 +216,7 @@ impl Dataset {
         }
         eps.sort_by(|a, b| a.file.cmp(&b.file));
         if let Some(n) = f.max_episodes {
-            eps.truncate(n);
+            eps = self.cap_balanced(eps, n)?;
         }
         if eps.is_empty() {
             return Err(DataError::Dataset {
@@ -225,6 +228,51 @@ impl Dataset {
             dir: self.dir.clone(),
             episodes: eps,
         })
+    }
+}
+
+impl Dataset {
+    /// `max_episodes`: round-robin over the tasks (by name), each task's episodes in file-name
+    /// order, until `n` are taken; the result is in file-name order. Refuses a cap that cannot
+    /// keep one episode of every task.
+    fn cap_balanced(&self, eps: Vec<ManifestEntry>, n: usize) -> Result<Vec<ManifestEntry>> {
+        let mut by_task: BTreeMap<String, std::collections::VecDeque<ManifestEntry>> =
+            BTreeMap::new();
+        for e in eps {
+            by_task
+                .entry(e.meta.info.task.clone())
+                .or_default()
+                .push_back(e);
+        }
+        if n < by_task.len() {
+            let tasks: Vec<&str> = by_task.keys().map(String::as_str).collect();
+            return Err(DataError::Dataset {
+                path: self.dir.clone(),
+                reason: format!(
+                    "filter `max_episodes = {n}` is smaller than the number of tasks the filter keeps ({}: {}), so it would drop whole tasks; raise `max_episodes` to at least {}, or choose tasks with `filter.tasks`",
+                    tasks.len(),
+                    tasks.join(", "),
+                    tasks.len()
+                ),
+            });
+        }
+        let mut out = Vec::with_capacity(n);
+        while out.len() < n {
+            let before = out.len();
+            for group in by_task.values_mut() {
+                if out.len() == n {
+                    break;
+                }
+                if let Some(e) = group.pop_front() {
+                    out.push(e);
+                }
+            }
+            if out.len() == before {
+                break; // fewer episodes than the cap: all kept
+            }
+        }
+        out.sort_by(|a, b| a.file.cmp(&b.file));
+        Ok(out)
     }
 }
 
@@ -345,4 +393,104 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         let _ = std::fs::remove_file(&tmp);
         DataError::io(path, e)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixtures::{camera, info, write_episode};
+
+    /// Files named so that file-name order puts every `a` task episode first: the order that
+    /// used to let a cap drop tasks `b` and `c`.
+    fn three_tasks(dir: &Path) {
+        for (task, n) in [("a-task", 5), ("b-task", 3), ("c-task", 1)] {
+            for i in 0..n {
+                let id = format!("{task}-{i}");
+                let inf = info(&id, task, vec![camera("corner", 4, 4)], 2, 2);
+                write_episode(
+                    &dir.join(format!("{id}.mcap")),
+                    inf,
+                    5 + i,
+                    i as u32,
+                    Some(2),
+                )
+                .unwrap();
+            }
+        }
+    }
+
+    fn per_task(d: &Dataset) -> BTreeMap<String, Vec<String>> {
+        let mut m: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        for e in d.episodes() {
+            m.entry(e.meta.info.task.clone())
+                .or_default()
+                .push(e.file.clone());
+        }
+        m
+    }
+
+    #[test]
+    fn max_episodes_is_balanced_across_tasks() {
+        let t = tempfile::tempdir().unwrap();
+        three_tasks(t.path());
+        let ds = Dataset::open(t.path()).unwrap();
+        let cap = |n| {
+            ds.filter(&Filter {
+                max_episodes: Some(n),
+                ..Default::default()
+            })
+            .unwrap()
+        };
+        // Round-robin a, b, c, a, b, a: every task kept, each task's first files by name.
+        let m = per_task(&cap(6));
+        assert_eq!(
+            m["a-task"],
+            ["a-task-0.mcap", "a-task-1.mcap", "a-task-2.mcap"]
+        );
+        assert_eq!(m["b-task"], ["b-task-0.mcap", "b-task-1.mcap"]);
+        assert_eq!(m["c-task"], ["c-task-0.mcap"]);
+        // Deterministic, and in file-name order.
+        let files: Vec<String> = cap(6).episodes().iter().map(|e| e.file.clone()).collect();
+        let mut sorted = files.clone();
+        sorted.sort();
+        assert_eq!(files, sorted);
+        assert_eq!(cap(4).len(), 4);
+        assert_eq!(per_task(&cap(4))["a-task"].len(), 2);
+        // A cap above the total keeps everything.
+        assert_eq!(cap(100).len(), 9);
+        // After a task filter, the cap balances over the tasks left.
+        let two = ds
+            .filter(&Filter {
+                tasks: vec!["a-task".into(), "c-task".into()],
+                max_episodes: Some(2),
+                ..Default::default()
+            })
+            .unwrap();
+        assert_eq!(
+            per_task(&two).values().map(Vec::len).collect::<Vec<_>>(),
+            [1, 1]
+        );
+    }
+
+    #[test]
+    fn a_cap_that_would_drop_a_task_is_refused() {
+        let t = tempfile::tempdir().unwrap();
+        three_tasks(t.path());
+        let ds = Dataset::open(t.path()).unwrap();
+        let e = ds
+            .filter(&Filter {
+                max_episodes: Some(2),
+                ..Default::default()
+            })
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&t.path().display().to_string())
+                && e.contains("max_episodes = 2")
+                && e.contains("3: a-task, b-task, c-task")
+                && e.contains("at least 3")
+                && e.contains("filter.tasks"),
+            "{e}"
+        );
+    }
 }
