@@ -23,7 +23,8 @@ pub enum NormKind {
     Batch,
     /// GroupNorm with `norm_groups` groups: batch-size independent.
     Group,
-    /// No normalisation (the default of the small encoder).
+    /// No normalisation. The small encoder without it is nearly blind at initialisation (the
+    /// signal shrinks several-fold per layer and the keypoints sit at the map centre).
     None,
 }
 
@@ -85,6 +86,9 @@ pub struct ModelConfig {
     pub norm_groups: usize,
     /// Spatial-softmax keypoints. PLEX: 32.
     pub keypoints: usize,
+    /// Learn the spatial softmax's temperature (robomimic's `learnable_temperature`; PLEX:
+    /// false, temperature 1). Stored as a log so it stays positive; starts at temperature 1.
+    pub learn_temperature: bool,
     /// Per-camera image feature size after Linear+ReLU. PLEX: 64.
     pub feature_dim: usize,
     /// Proprio dimension P (0 = no proprio token at all).
@@ -128,6 +132,7 @@ impl Default for ModelConfig {
             norm: NormKind::Batch,
             norm_groups: 16,
             keypoints: 32,
+            learn_temperature: false,
             feature_dim: 64,
             proprio_dim: 18,
             action_dim: 4,
@@ -147,13 +152,15 @@ impl Default for ModelConfig {
 }
 
 impl ModelConfig {
-    /// A CPU-sized model: the small conv encoder on 64x64 crops of 72x72 images, width 128.
+    /// A CPU-sized model: the small conv encoder (GroupNorm, learned softmax temperature) on
+    /// 64x64 crops of 72x72 images, width 128.
     pub fn small() -> Self {
         Self {
             image_size: 72,
             crop_size: 64,
             encoder: EncoderKind::Small,
-            norm: NormKind::None,
+            norm: NormKind::Group,
+            learn_temperature: true,
             width: 128,
             ..Self::default()
         }

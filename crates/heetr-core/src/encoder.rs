@@ -1,6 +1,7 @@
 //! Per-camera image encoder, robomimic `VisualCore` style:
 //! crop (random in training, centred at eval) -> pixels/255 -> conv trunk (ResNet-18 or small)
-//! -> 1x1 conv to K keypoint maps -> spatial softmax (expected x,y per keypoint) -> Linear(2K, F) -> ReLU.
+//! -> 1x1 conv to K keypoint maps -> spatial softmax (expected x,y per keypoint; optionally a
+//! learned temperature) -> Linear(2K, F) -> ReLU.
 //!
 //! Images stay `u8` HWC on the host until here: cropping and the `/255` conversion happen in one
 //! pass over the bytes, so a batch never holds a float copy of the uncropped frames.
@@ -8,7 +9,7 @@
 //! Eval crop: PLEX's robomimic fork crops at random even at eval; we centre the crop at eval
 //! (newer robomimic does too) so a policy is deterministic and the frame cache is exact.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{
@@ -189,6 +190,9 @@ pub struct CameraEncoder {
     pub convs: Vec<ConvNorm>,
     /// 1x1 conv to keypoint maps.
     pub keypoints: Conv2d,
+    /// log(temperature) of the spatial softmax, when it is learned ([1]; starts at 0 = T 1).
+    /// An `Option` so models without it keep their tensor paths.
+    pub log_temperature: Option<Param<Tensor<1>>>,
     /// Linear(2K, F), followed by ReLU.
     pub fc: Linear,
 }
@@ -244,6 +248,9 @@ impl CameraEncoder {
             blocks,
             convs,
             keypoints: Conv2dConfig::new([c_out, cfg.keypoints], [1, 1]).init(device),
+            log_temperature: cfg
+                .learn_temperature
+                .then(|| Param::from_tensor(Tensor::<1>::zeros([1], device))),
             fc: LinearConfig::new(2 * cfg.keypoints, cfg.feature_dim).init(device),
         }
     }
@@ -259,6 +266,11 @@ impl CameraEncoder {
 
     /// `x`: [N, 3, c, c] floats in [0, 1]. Returns [N, F].
     pub fn forward(&self, x: Tensor<4>, train: bool) -> Tensor<2> {
+        relu(self.fc.forward(self.keypoints_of(x, train)))
+    }
+
+    /// The keypoints (expected x, y per map, in [-1, 1]) before the Linear+ReLU. Returns [N, 2K].
+    pub fn keypoints_of(&self, x: Tensor<4>, train: bool) -> Tensor<2> {
         let mut x = x;
         if let (Some(stem), Some(pool)) = (&self.stem, &self.pool) {
             x = pool.forward(relu(stem.forward(x, train)));
@@ -269,7 +281,12 @@ impl CameraEncoder {
         for c in &self.convs {
             x = relu(c.forward(x, train));
         }
-        relu(self.fc.forward(spatial_softmax(self.keypoints.forward(x))))
+        let mut maps = self.keypoints.forward(x);
+        if let Some(lt) = &self.log_temperature {
+            // logits / T = logits * exp(-log T)
+            maps = maps * lt.val().neg().exp().reshape([1, 1, 1, 1]);
+        }
+        spatial_softmax(maps)
     }
 }
 

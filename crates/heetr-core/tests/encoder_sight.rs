@@ -17,7 +17,11 @@ fn frames() -> Vec<u8> {
         "/../../data/fixtures/door-lock-corner-3x84x84x3.u8"
     );
     let b = std::fs::read(path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    assert_eq!(b.len(), 3 * 84 * 84 * 3, "{path}: expected 3 frames of 84x84x3");
+    assert_eq!(
+        b.len(),
+        3 * 84 * 84 * 3,
+        "{path}: expected 3 frames of 84x84x3"
+    );
     b
 }
 
@@ -33,7 +37,7 @@ fn small_84() -> ModelConfig {
 
 fn rows(t: Tensor<2>) -> Vec<Vec<f32>> {
     let [n, d] = t.dims();
-    let v = t.into_data().to_vec::<f32>().unwrap();
+    let v = t.into_data().try_to_vec::<f32>().unwrap();
     (0..n).map(|i| v[i * d..(i + 1) * d].to_vec()).collect()
 }
 
@@ -59,7 +63,11 @@ fn small_encoder_sees_real_frames_at_init() {
         let kp = rows(enc.keypoints_of(x(), false));
         let f = rows(enc.forward(x(), false));
         // Keypoints: mean distance from the map centre, over keypoints and frames.
-        let spread = kp.iter().flat_map(|r| r.iter()).map(|v| v.abs()).sum::<f32>()
+        let spread = kp
+            .iter()
+            .flat_map(|r| r.iter())
+            .map(|v| v.abs())
+            .sum::<f32>()
             / (kp.len() * kp[0].len()) as f32;
         spreads.push(spread);
         // Features: another variation's frame vs the first, relative to the feature scale.
@@ -73,6 +81,7 @@ fn small_encoder_sees_real_frames_at_init() {
     }
     let spread = spreads.iter().sum::<f32>() / spreads.len() as f32;
     let rel = rel.iter().sum::<f32>() / rel.len() as f32;
+    println!("mean |keypoint| {spread:.3e}, relative feature difference {rel:.3e}");
     assert!(
         spread > 0.02,
         "keypoints collapsed to the map centre: mean |kp| {spread:.2e} (range +-1)"
