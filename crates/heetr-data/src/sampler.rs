@@ -64,6 +64,10 @@ pub struct Batch {
     /// Per sample: dataset index of the episode and the (exclusive) window end.
     pub episode: Vec<u32>,
     pub end: Vec<u32>,
+    /// Per sample: dataset index of the episode its goal image comes from. With `episode` and
+    /// `timestep` this names every image of the batch, so a trainer can encode each distinct
+    /// frame once.
+    pub goal_episode: Vec<u32>,
 }
 
 /// The shapes every episode of a dataset must share.
@@ -254,6 +258,7 @@ impl WindowSampler {
             timestep: vec![0; b * w],
             episode: Vec::with_capacity(b),
             end: Vec::with_capacity(b),
+            goal_episode: Vec::with_capacity(b),
         };
         for (i, (ep, end, goal_ep)) in self.draw(index).into_iter().enumerate() {
             let data = self.cache.get(ep as usize, &self.paths[ep as usize])?;
@@ -265,6 +270,7 @@ impl WindowSampler {
             out.present.push(data.meta.has);
             out.episode.push(ep);
             out.end.push(end);
+            out.goal_episode.push(goal_ep.unwrap_or(ep));
         }
         Ok(out)
     }

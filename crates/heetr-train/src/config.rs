@@ -180,6 +180,18 @@ pub struct TrainConfig {
     /// Where the model trains: `cpu` (default), or `cuda`, `cuda:N`, `wgpu`, `wgpu:N` in a heetr
     /// built with that cargo feature (docs/TRAINING.md).
     pub device: String,
+    /// With `freeze.encoder = true`: encode every frame and goal image of the datasets once, in
+    /// inference mode, before the first step, and train on the cached embeddings (no effect
+    /// while the encoder trains). `false` re-encodes every step (for an A/B). Default true.
+    pub embedding_cache: bool,
+    /// Random crops cached per image besides the centre crop: 0 trains on the centre crop
+    /// (eval's crop); K > 0 caches K fixed random crops and each step draws one per image.
+    /// Default 0 (docs/TRAINING.md, "Encoding each frame once"). At most 64.
+    pub embedding_crops: usize,
+    /// While the encoder trains: encode each distinct (episode, step) frame and goal of a batch
+    /// once and share its embedding among the windows holding it; random crops are then drawn
+    /// per distinct image. `false`: every window's frames are encoded separately. Default true.
+    pub frame_dedup: bool,
 }
 
 impl Default for TrainConfig {
@@ -208,6 +220,9 @@ impl Default for TrainConfig {
             prefetch: 2,
             cache_bytes: 4 << 30,
             device: "cpu".into(),
+            embedding_cache: true,
+            embedding_crops: 0,
+            frame_dedup: true,
         }
     }
 }
@@ -361,8 +376,20 @@ pub fn parse(text: &str, origin: &str, overrides: &[String]) -> Result<Config> {
             field: origin.to_string(),
             msg: one_line(&e.to_string()),
         })?;
+    if cfg.train.embedding_crops > MAX_EMBEDDING_CROPS {
+        return Err(TrainError::Config {
+            field: "train.embedding_crops".into(),
+            msg: format!(
+                "{} is over {MAX_EMBEDDING_CROPS}; each crop is another pass of the encoder over every frame",
+                cfg.train.embedding_crops
+            ),
+        });
+    }
     Ok(cfg)
 }
+
+/// Upper bound of `train.embedding_crops`.
+pub const MAX_EMBEDDING_CROPS: usize = 64;
 
 /// Reads and parses a config file.
 pub fn load(path: &std::path::Path, overrides: &[String]) -> Result<Config> {

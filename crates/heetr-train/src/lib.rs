@@ -24,6 +24,7 @@
 
 pub mod config;
 pub mod data;
+pub mod encode;
 pub mod error;
 pub mod health;
 pub mod plot;

@@ -10,12 +10,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use heetr_core::{losses, Device, Heetr, ModelConfig, Optimizer};
+use heetr_core::{losses, Device, Heetr, ModelConfig, Optimizer, StepData};
 use heetr_data::sampler::{Loader, WindowSampler};
 use serde_json::{json, Map, Value};
 
 use crate::config::Config;
 use crate::data::{self, Source};
+use crate::encode::{CacheSource, EmbeddingCache, FrameIds, Images};
 use crate::error::{Result, TrainError};
 use crate::health::{effective_rank, singular_values, CollapseMonitor};
 use crate::rng::{crop_seed, dropout_seed, Mixture};
@@ -398,6 +399,7 @@ impl Run {
                 })
             })
             .collect();
+        let images = choose_images(&cfg, &model, &sources, &train_samplers, &val_samplers, obs)?;
         let health_frames = if t.health_every > 0 {
             health_frames(&sources, &model_cfg, t.seed, t.health_windows)?
         } else {
@@ -429,11 +431,13 @@ impl Run {
             let loader = loaders[d].as_mut().expect("drawn datasets have p_D > 0");
             let batch = loader.next_batch()?;
             served[d] += 1;
+            let ids = FrameIds::of(&batch);
             let input = data::to_input(src, batch, &model_cfg)?;
             let t1 = Instant::now();
             model.seed_crops(crop_seed(t.seed, step));
             dev.seed(dropout_seed(t.seed, step));
-            let out = model.forward(&input, true)?;
+            let feats = images.train_features(&model, d, &input, &ids, crop_seed(t.seed, step));
+            let out = model.forward_features(&feats, StepData::from(&input), true);
             let l = losses(&out, &input, src.weights, t.stop_grad);
             let mut named = Map::new();
             let mut bad = Vec::new();
@@ -502,6 +506,7 @@ impl Run {
                     &model,
                     &sources,
                     &val_samplers,
+                    &images,
                     &model_cfg,
                     t.validation_batches,
                 )?;
@@ -580,6 +585,47 @@ impl Run {
     }
 }
 
+/// The run's image path ([`Images`]); builds the embedding cache when the encoder is frozen
+/// and `train.embedding_cache` is on, and says what it cost.
+fn choose_images(
+    cfg: &Config,
+    model: &Heetr,
+    sources: &[Source],
+    train: &[Arc<WindowSampler>],
+    val: &[Arc<WindowSampler>],
+    obs: &mut dyn Observer,
+) -> Result<Images> {
+    let t = &cfg.train;
+    let images = Images::choose(cfg.freeze.encoder, t);
+    if !(cfg.freeze.encoder && t.embedding_cache) {
+        return Ok(images);
+    }
+    let list: Vec<CacheSource<'_>> = sources
+        .iter()
+        .enumerate()
+        .map(|(i, s)| CacheSource {
+            train: (&s.dataset, &*train[i]),
+            validation: s
+                .cfg
+                .validation
+                .is_some()
+                .then(|| (&s.validation, &*val[i])),
+            camera_map: &s.camera_map,
+        })
+        .collect();
+    let c = EmbeddingCache::build(model, &list, t.embedding_crops, t.seed, t.cache_bytes)?;
+    let msg = format!(
+        "embedding cache (frozen encoder): {} images x {} crop(s), {:.1} MiB, built in {:.1} s",
+        c.images,
+        1 + t.embedding_crops,
+        c.bytes as f64 / (1u64 << 20) as f64,
+        c.build_s
+    );
+    tracing::info!("{msg}");
+    obs.message(&msg);
+    Ok(Images::Cached(c))
+}
+
 fn non_finite(step: u64, ds: &str, what: &[String], last: Option<&Path>) -> TrainError {
     let keep = match last {
         Some(p) => format!("the last good checkpoint is {}", p.display()),
@@ -608,17 +654,21 @@ fn validate(
     model: &Heetr,
     sources: &[Source],
     samplers: &[Arc<WindowSampler>],
+    images: &Images,
     cfg: &ModelConfig,
     batches: usize,
 ) -> Result<(Map<String, Value>, f64)> {
     let inf = model.inference();
     let mut per = Map::new();
     let mut total = 0.0;
-    for (s, sampler) in sources.iter().zip(samplers) {
+    for (i, (s, sampler)) in sources.iter().zip(samplers).enumerate() {
         let (mut a, mut v) = (0.0f64, 0.0f64);
         for b in 0..batches {
-            let input = data::to_input(s, sampler.batch(b as u64)?, cfg)?;
-            let out = inf.forward(&input, false)?;
+            let batch = sampler.batch(b as u64)?;
+            let ids = FrameIds::of(&batch);
+            let input = data::to_input(s, batch, cfg)?;
+            let feats = images.validation_features(&inf, i, &input, &ids);
+            let out = inf.forward_features(&feats, StepData::from(&input), false);
             let l = losses(&out, &input, s.weights, true);
             a += l.action.into_scalar::<f32>() as f64;
             if let Some(x) = l.video {
