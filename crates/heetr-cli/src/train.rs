@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use anyhow::{bail, Result};
 use clap::Args;
+use heetr_train::run_dir::InitRecord;
 use heetr_train::{Mode, Observer, Progress, Run, RunRequest};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -33,8 +34,10 @@ pub struct TrainArgs {
 pub struct FinetuneArgs {
     #[command(flatten)]
     pub train: TrainArgs,
-    /// Pretrained checkpoint: a checkpoint directory, or a run directory (its best checkpoint,
-    /// else its last). Loaded strictly: missing or unexpected tensors are an error.
+    /// Pretrained checkpoint: a checkpoint directory (e.g. RUN/checkpoints/step-000600), or a
+    /// run directory: its best checkpoint (by the pretraining run's train.best_metric, default
+    /// the action validation loss), else its last. Loaded strictly: missing or unexpected
+    /// tensors are an error. What was chosen is printed and recorded in the run's run.json.
     #[arg(long)]
     pub init: Option<PathBuf>,
 }
@@ -138,6 +141,16 @@ fn run(mode: Mode, a: TrainArgs, init: Option<PathBuf>) -> Result<()> {
             s => format!(", resuming after step {s}"),
         }
     );
+    for line in run.data_report().lines() {
+        eprintln!("{line}");
+    }
+    eprintln!(
+        "(episode files per task: {})",
+        run.dir().join(heetr_train::data::DATA_FILE).display()
+    );
+    if let Some(init) = &run.config().init {
+        eprintln!("init: {}", InitRecord::of(init));
+    }
     let signal = stop_on_signals();
     let mut obs = Bar {
         bar: bar.clone(),
@@ -159,8 +172,8 @@ fn run(mode: Mode, a: TrainArgs, init: Option<PathBuf>) -> Result<()> {
         s.run_dir.display()
     );
     println!("last checkpoint: {}", s.last_checkpoint.display());
-    if let Some((p, v)) = &s.best {
-        println!("best checkpoint: {} (validation loss {v:.5})", p.display());
+    if let Some((p, _)) = &s.best {
+        println!("best checkpoint: {}", InitRecord::of(p));
     }
     let draws: Vec<String> = s.draws.iter().map(|(n, k)| format!("{n} {k}")).collect();
     println!(

@@ -26,7 +26,8 @@ pub const CONFIG_FILE: &str = "config.json";
 pub const IDS_FILE: &str = "param_ids.json";
 
 /// A run directory's checkpoints live in `<run>/checkpoints`: `step-NNNNNN` per kept step and
-/// `best` (lowest validation loss). The trainer writes this layout; eval and `--init` read it.
+/// `best` (lowest validation score by the run's `train.best_metric`, by default the action loss;
+/// its `state.json` says which). The trainer writes this layout; eval and `--init` read it.
 pub const RUN_CHECKPOINTS: &str = "checkpoints";
 /// Prefix of the step checkpoints' directory names.
 pub const STEP_PREFIX: &str = "step-";

@@ -164,6 +164,9 @@ pub struct TrainConfig {
     pub validate_every: usize,
     /// Batches per dataset in each validation. Default 4.
     pub validation_batches: usize,
+    /// Which validation number picks `checkpoints/best` (`--init RUN`, `eval --best`): `"action"`
+    /// (the action loss; the total when no dataset has one) or `"total"`. Default `"action"`.
+    pub best_metric: crate::run_dir::BestMetric,
     /// Effective rank of image embeddings every this many steps; 0 = never. Default 250.
     pub health_every: usize,
     /// Windows whose real frames feed the effective rank. Default 8.
@@ -213,6 +216,7 @@ impl Default for TrainConfig {
             keep_last: 3,
             validate_every: 250,
             validation_batches: 4,
+            best_metric: Default::default(),
             health_every: 250,
             health_windows: 8,
             health_drop: 0.5,

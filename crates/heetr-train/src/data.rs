@@ -1,12 +1,15 @@
 //! Datasets as the trainer sees them: opened, filtered, checked against the model and against the
 //! paper's assumptions (section 2), with a sampler each, and batches converted to model inputs.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
 use std::sync::Arc;
 
 use heetr_core::{LossWeights, ModelConfig, ModelInput};
 use heetr_data::sampler::{dataset_shapes, Batch, DatasetShapes, SamplerConfig, WindowSampler};
 use heetr_data::{Dataset, EpisodeCache};
+
+use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, DatasetConfig};
 use crate::error::{Result, TrainError};
@@ -401,6 +404,21 @@ fn check_assumptions(sources: &[Source]) -> Result<()> {
     Ok(())
 }
 
+/// Each dataset's name, p_D and whether it has an action loss: what
+/// [`crate::run_dir::BestMetric::score`] ranks validations by.
+pub fn action_datasets(sources: &[Source]) -> Vec<(String, f64, bool)> {
+    sources
+        .iter()
+        .map(|s| {
+            (
+                s.name.clone(),
+                s.cfg.probability,
+                s.cfg.losses.action.is_some(),
+            )
+        })
+        .collect()
+}
+
 /// Seed of dataset `i`'s training sampler.
 pub fn sampler_seed(seed: u64, i: usize) -> u64 {
     crate::rng::mix(seed, 0x5a3c_0000 + i as u64)
@@ -490,4 +508,178 @@ pub fn to_input(s: &Source, mut b: Batch, model: &ModelConfig) -> Result<ModelIn
     Ok(ModelInput::new(
         model, n, goal, frames, proprio, action, presence, b.valid, b.timestep,
     )?)
+}
+
+/// Name of the record of what a run uses, in its run directory.
+pub const DATA_FILE: &str = "data.json";
+
+/// Exactly which episodes a run trains and validates on, per dataset and per task: printed by
+/// `heetr pretrain`/`finetune` before the first step and written to `<run>/data.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DataReport {
+    /// One entry per `[[datasets]]`, in config order.
+    pub datasets: Vec<DatasetReport>,
+}
+
+/// One dataset's training episodes, and its validation episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetReport {
+    /// Metrics name.
+    pub name: String,
+    /// p_D.
+    pub probability: f64,
+    /// The training episodes.
+    pub train: EpisodeSet,
+    /// The `validation` episodes; `None`: validation uses fixed batches of the training episodes.
+    pub validation: Option<EpisodeSet>,
+}
+
+/// The episodes a filter kept from one directory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSet {
+    /// The dataset directory.
+    pub path: String,
+    /// The filter as given (`heetr_data::Filter`).
+    pub filter: heetr_data::Filter,
+    /// Episodes kept.
+    pub episodes: usize,
+    /// Their steps.
+    pub steps: u64,
+    /// Per task, by name.
+    pub tasks: BTreeMap<String, TaskEpisodes>,
+}
+
+/// One task's episodes in an [`EpisodeSet`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskEpisodes {
+    /// Episodes kept.
+    pub episodes: usize,
+    /// Their steps.
+    pub steps: u64,
+    /// Their file names inside the dataset directory, in file-name order.
+    pub files: Vec<String>,
+}
+
+impl EpisodeSet {
+    /// The record of a filtered dataset.
+    pub fn of(ds: &Dataset, filter: &heetr_data::Filter) -> Self {
+        let mut tasks: BTreeMap<String, TaskEpisodes> = BTreeMap::new();
+        for e in ds.episodes() {
+            let t = tasks
+                .entry(e.meta.info.task.clone())
+                .or_insert(TaskEpisodes {
+                    episodes: 0,
+                    steps: 0,
+                    files: Vec::new(),
+                });
+            t.episodes += 1;
+            t.steps += e.meta.num_steps as u64;
+            t.files.push(e.file.clone());
+        }
+        for t in tasks.values_mut() {
+            t.files.sort();
+        }
+        EpisodeSet {
+            path: ds.dir().display().to_string(),
+            filter: filter.clone(),
+            episodes: ds.len(),
+            steps: tasks.values().map(|t| t.steps).sum(),
+            tasks,
+        }
+    }
+
+    fn lines(&self, head: &str, out: &mut Vec<String>) {
+        out.push(format!(
+            "{head}{} (filter: {}): {} episodes, {} steps, {} task{}",
+            self.path,
+            describe_filter(&self.filter),
+            self.episodes,
+            self.steps,
+            self.tasks.len(),
+            if self.tasks.len() == 1 { "" } else { "s" }
+        ));
+        for (name, t) in &self.tasks {
+            out.push(format!(
+                "    {name}: {} episodes, {} steps",
+                t.episodes, t.steps
+            ));
+        }
+    }
+}
+
+/// A filter in one line: `all`, or its non-default fields.
+pub fn describe_filter(f: &heetr_data::Filter) -> String {
+    let mut parts = Vec::new();
+    if !f.tasks.is_empty() {
+        parts.push(format!("tasks = [{}]", f.tasks.join(", ")));
+    }
+    if f.only_successful {
+        parts.push("only_successful".into());
+    }
+    if let Some(n) = f.shortest {
+        parts.push(format!("shortest = {n}"));
+    }
+    if let Some(n) = f.random {
+        parts.push(format!("random = {n} (seed {})", f.random_seed));
+    }
+    if let Some(n) = f.max_episodes {
+        parts.push(format!("max_episodes = {n}"));
+    }
+    if parts.is_empty() {
+        "all".into()
+    } else {
+        parts.join(", ")
+    }
+}
+
+impl DataReport {
+    /// The record of opened sources.
+    pub fn of(sources: &[Source]) -> Self {
+        DataReport {
+            datasets: sources
+                .iter()
+                .map(|s| DatasetReport {
+                    name: s.name.clone(),
+                    probability: s.cfg.probability,
+                    train: EpisodeSet::of(&s.dataset, &s.cfg.filter),
+                    validation: s
+                        .cfg
+                        .validation
+                        .as_ref()
+                        .map(|v| EpisodeSet::of(&s.validation, &v.filter)),
+                })
+                .collect(),
+        }
+    }
+
+    /// What the CLI prints: per dataset its path, filter, episodes and steps, then per task.
+    pub fn lines(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for d in &self.datasets {
+            d.train.lines(
+                &format!("data: {} (p_D {}): ", d.name, d.probability),
+                &mut out,
+            );
+            match &d.validation {
+                Some(v) => v.lines("  validation: ", &mut out),
+                None => {
+                    out.push("  validation: fixed batches of the training episodes above".into())
+                }
+            }
+        }
+        out
+    }
+
+    /// Writes `<run>/data.json` atomically. Returns true when an older record there (a resumed
+    /// run) said something else: the data changed since the run started.
+    pub fn write(&self, run: &Path) -> Result<bool> {
+        let p = run.join(DATA_FILE);
+        let changed = std::fs::read(&p)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<DataReport>(&b).ok())
+            .is_some_and(|old| &old != self);
+        let json = serde_json::to_vec_pretty(self).expect("data report serializes");
+        heetr_data::write_atomic(&p, &json)?;
+        Ok(changed)
+    }
 }

@@ -271,10 +271,21 @@ impl Run {
             heetr_data::write_atomic(&dir.path(run_dir::CONFIG), cfg.to_toml().as_bytes())?;
             heetr_data::write_atomic(
                 &dir.path(run_dir::RUN),
-                json!({"kind": req.mode.name()}).to_string().as_bytes(),
+                json!({
+                    "kind": req.mode.name(),
+                    "init": cfg.init.as_deref().map(run_dir::InitRecord::of),
+                })
+                .to_string()
+                .as_bytes(),
             )?;
             // A fresh start (also after a resume that found no checkpoint) restarts the metrics.
             let _ = std::fs::remove_file(dir.path(run_dir::METRICS));
+        }
+        if data::DataReport::of(&sources).write(&dir.root)? {
+            tracing::warn!(
+                "the episodes differ from those the run started with; see {}",
+                data::DATA_FILE
+            );
         }
         Ok(Self {
             cfg,
@@ -288,6 +299,11 @@ impl Run {
     /// The resolved config.
     pub fn config(&self) -> &Config {
         &self.cfg
+    }
+
+    /// Which episodes the run uses, per dataset and task (also in `<run>/data.json`).
+    pub fn data_report(&self) -> data::DataReport {
+        data::DataReport::of(&self.sources)
     }
 
     /// The step this run resumes after (0 for a fresh run).
@@ -327,6 +343,7 @@ impl Run {
         let mut state = TrainState {
             step: 0,
             best: None,
+            best_metric: None,
             collapse: CollapseMonitor::default(),
         };
         let mut model = match &resume_from {
@@ -511,8 +528,13 @@ impl Run {
                     t.validation_batches,
                 )?;
                 write(json!({"kind": "val", "step": done, "losses": per, "total": val_total}))?;
-                if val_total.is_finite() && state.best.is_none_or(|(b, _)| val_total < b) {
-                    state.best = Some((val_total, done));
+                let (score, metric) =
+                    t.best_metric
+                        .score(&per, &data::action_datasets(&sources), val_total);
+                let same = state.best_metric == Some(metric);
+                if score.is_finite() && (!same || state.best.is_none_or(|(b, _)| score < b)) {
+                    state.best = Some((score, done));
+                    state.best_metric = Some(metric);
                     improved = true;
                 }
             }
