@@ -15,6 +15,16 @@ pub enum GoalArg {
     Demo,
 }
 
+/// Which variation split the starts come from.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SplitArg {
+    /// Held-out starts, disjoint from the demos' (the protocol of every reported number).
+    Test,
+    /// The starts the demos were collected from (episode i of `heetr collect` is train
+    /// variation i): does the policy reproduce what it was trained on?
+    Train,
+}
+
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PolicyArg {
     Expert,
@@ -59,7 +69,10 @@ pub struct EvalArgs {
     /// Write GIFs (goal beside the camera view) of the first N episodes of each group.
     #[arg(long, default_value_t = 0)]
     pub video: usize,
-    /// First variation of the test split; episodes use consecutive variations from it.
+    /// Variation split of the starts: test (held out) or train (the demos' own starts).
+    #[arg(long, value_enum, default_value_t = SplitArg::Test)]
+    pub split: SplitArg,
+    /// First variation of --split; episodes use consecutive variations from it.
     #[arg(long, default_value_t = 0)]
     pub first_variation: u64,
     /// Seeds the choice of demo goals.
@@ -106,6 +119,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
         episodes: args.episodes,
         max_steps: args.max_steps,
         success_hold: args.success_hold,
+        split: match args.split {
+            SplitArg::Test => heetr_env::Split::Test,
+            SplitArg::Train => heetr_env::Split::Train,
+        },
         first_variation: args.first_variation,
         workers: args.workers,
         device: args.device.clone(),

@@ -54,8 +54,11 @@ pub struct EvalSpec {
     pub max_steps: u32,
     /// `info.success` must hold this many consecutive steps. PLEX: 5.
     pub success_hold: u32,
-    /// Evaluation variations are `first_variation ..` of the suite's test split (disjoint from
-    /// the train split that collection uses for demos).
+    /// Which variation split the starts come from: `Test` (default; disjoint from the train
+    /// split that collection uses for demos) or `Train` (exactly the starts demos were collected
+    /// from: episode `i` of `heetr collect` is train variation `i`).
+    pub split: Split,
+    /// Evaluation variations are `first_variation ..` of `split`.
     pub first_variation: u64,
     pub workers: usize,
     /// Where the policy runs (heetr-core's device names: `cpu`, `cuda:N`, `wgpu`...).
@@ -75,6 +78,11 @@ pub struct EpisodeResult {
     pub success: bool,
     pub length: u32,
     pub first_success: Option<u32>,
+    /// What the env server reports about the start (Meta-World: `benchmark_seed`, `rand_vec`),
+    /// the same details `heetr collect` records in each episode's `extra`: with `--split train`
+    /// they match the demo collected from that variation.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub start: BTreeMap<String, String>,
     /// The expert never succeeded from this start, so its last frame was the goal.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub goal_from_failed_expert: bool,
@@ -121,6 +129,8 @@ pub struct EvalReport {
     pub success_hold: u32,
     pub max_steps: u32,
     pub episodes_per_group: usize,
+    /// `train` or `test`: the variation split the starts came from.
+    pub split: String,
     pub variations: String,
     pub versions: BTreeMap<String, String>,
     pub groups: Vec<GroupResult>,
@@ -246,6 +256,16 @@ fn demo_goals(
     Ok(goals)
 }
 
+/// What one rollout did: success, length, first success step, the last observation and the
+/// start's details.
+type Rollout = (
+    bool,
+    u32,
+    Option<u32>,
+    Observation,
+    BTreeMap<String, String>,
+);
+
 /// Runs one episode of `agent` from variation `variation` until success has held
 /// `success_hold` steps or the step cap.
 #[allow(clippy::too_many_arguments)]
@@ -256,12 +276,17 @@ fn rollout(
     goal: Option<&[Vec<u8>]>,
     spec: &EvalSpec,
     mut video: Option<&mut VideoRecorder>,
-) -> Result<(bool, u32, Option<u32>, Observation)> {
+) -> Result<Rollout> {
     let env_err = |e: heetr_env::EnvError| EvalError::Env(e.to_string());
     agent.reset(goal)?;
     let mut obs = env
-        .reset(Split::Test, variation, agent.wants_expert())
+        .reset(spec.split, variation, agent.wants_expert())
         .map_err(env_err)?;
+    let start = obs
+        .variation
+        .as_ref()
+        .map(|v| v.details.clone())
+        .unwrap_or_default();
     let (mut held, mut first) = (0u32, None);
     loop {
         if let (Some(v), Some(img)) = (video.as_deref_mut(), obs.images.first()) {
@@ -271,13 +296,13 @@ fn rollout(
             held += 1;
             first.get_or_insert(obs.t);
             if held >= spec.success_hold {
-                return Ok((true, obs.t, first, obs));
+                return Ok((true, obs.t, first, obs, start));
             }
         } else {
             held = 0;
         }
         if obs.truncated || obs.t >= spec.max_steps {
-            return Ok((false, obs.t, first, obs));
+            return Ok((false, obs.t, first, obs, start));
         }
         let a = agent.act(&obs)?;
         obs = env.step(&a, agent.wants_expert()).map_err(env_err)?;
@@ -295,7 +320,7 @@ fn expert_goal(
     spec: &EvalSpec,
 ) -> Result<(Vec<Vec<u8>>, bool, Trajectory)> {
     let env_err = |e: heetr_env::EnvError| EvalError::Env(e.to_string());
-    let mut obs = env.reset(Split::Test, variation, true).map_err(env_err)?;
+    let mut obs = env.reset(spec.split, variation, true).map_err(env_err)?;
     let mut trajectory = Vec::new();
     loop {
         if obs.success || obs.truncated || obs.t >= spec.max_steps {
@@ -519,7 +544,7 @@ pub fn evaluate(
                         {
                             v.set_goal(g);
                         }
-                        let (success, length, first, last) = rollout(
+                        let (success, length, first, last, start) = rollout(
                             e,
                             agent.as_mut(),
                             variation,
@@ -546,6 +571,7 @@ pub fn evaluate(
                             success,
                             length,
                             first_success: first,
+                            start,
                             goal_from_failed_expert: failed_goal,
                             expert_state_action_mse: action_mse.map(|m| m.0),
                             zero_action_mse: action_mse.map(|m| m.1),
@@ -643,8 +669,10 @@ pub fn evaluate(
         success_hold: spec.success_hold,
         max_steps: spec.max_steps,
         episodes_per_group: spec.episodes,
+        split: spec.split.as_str().into(),
         variations: format!(
-            "test split, variations {}..{}",
+            "{} split, variations {}..{}",
+            spec.split.as_str(),
             spec.first_variation,
             spec.first_variation + spec.episodes as u64
         ),
