@@ -310,3 +310,75 @@ fn robosuite_lift_expert_scores_through_the_same_path() {
         r["versions"]
     );
 }
+
+#[test]
+fn split_train_starts_from_the_variations_demos_were_collected_from() {
+    let Some(py) = venv_python() else { return };
+    let d = tempfile::tempdir().unwrap();
+    let demos = d.path().join("demos");
+    let o = heetr(
+        &[
+            "collect",
+            "metaworld",
+            "--tasks",
+            "door-unlock",
+            "--episodes",
+            "2",
+            "--out",
+            demos.to_str().unwrap(),
+        ],
+        &py,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let starts = |split: &str| {
+        let out = d.path().join(split);
+        let o = heetr(
+            &[
+                "eval",
+                "--policy",
+                "expert",
+                "--task",
+                "door-unlock",
+                "--split",
+                split,
+                "--episodes",
+                "2",
+                "--max-steps",
+                "5",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            &py,
+        );
+        assert!(o.status.success(), "{}", text(&o));
+        let r = results(&out);
+        assert_eq!(r["split"], split);
+        assert!(r["variations"].as_str().unwrap().starts_with(split));
+        r["groups"][0]["episodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| {
+                let v = e["variation"].as_u64().unwrap();
+                (v, e["start"]["rand_vec"].as_str().unwrap().to_string())
+            })
+            .collect::<Vec<_>>()
+    };
+    let ds = heetr_data::Dataset::open(&demos).unwrap();
+    let collected: Vec<(u64, String)> = ds
+        .episodes()
+        .iter()
+        .map(|e| {
+            (
+                e.meta.info.variation.unwrap(),
+                e.meta.info.extra["rand_vec"].clone(),
+            )
+        })
+        .collect();
+    assert_eq!(starts("train"), collected);
+    let test = starts("test");
+    assert!(
+        test.iter().all(|t| !collected.iter().any(|c| c.1 == t.1)),
+        "test starts {test:?} overlap the demos' {collected:?}"
+    );
+}

@@ -1,0 +1,154 @@
+//! The learning sanity test: does the loop close? Collect two demos of one Meta-World task
+//! (train variations 0 and 1), behaviour-clone them from scratch with
+//! `configs/test/learning-sanity.toml`, then `heetr eval --split train` from exactly those starts.
+//! The trained policy must succeed from at least one of them and imitate the expert far better
+//! than the same model untrained, which must succeed from none: a pipeline that does not learn
+//! (a blind encoder, a broken loss, mismatched starts or goals) fails here.
+//!
+//! End-to-end tier (minutes, not seconds; see tests/README.md): runs with HEETR_SWEEP_E2E=1 and
+//! a Meta-World venv (scripts/setup_python.sh), else says SKIPPED and why. Built as a test target
+//! of heetr-cli (its `[[test]] learning`), so it runs the real `heetr` binary:
+//!
+//!     HEETR_SWEEP_E2E=1 cargo test --release -p heetr-cli --test learning -- --nocapture
+
+#[path = "../crates/heetr-cli/tests/common/mod.rs"]
+mod common;
+
+use std::path::Path;
+use std::time::Instant;
+
+use common::{heetr_cmd, repo_root, run, text};
+use heetr_core::{Device, Heetr, ModelConfig};
+
+const TASK: &str = "door-lock";
+const CONFIG: &str = "configs/test/learning-sanity.toml";
+/// Steps of each eval episode; the two demos take 74 and 127 steps.
+const MAX_STEPS: &str = "200";
+
+fn heetr(args: &[&str]) -> std::process::Output {
+    let t = Instant::now();
+    let o = run(heetr_cmd().args(args));
+    eprintln!(
+        "heetr {} ... ({:.0} s)",
+        args[..2.min(args.len())].join(" "),
+        t.elapsed().as_secs_f64()
+    );
+    assert!(o.status.success(), "heetr {args:?} failed:\n{}", text(&o));
+    o
+}
+
+fn skip_reason() -> Option<String> {
+    if std::env::var("HEETR_SWEEP_E2E").ok().as_deref() != Some("1") {
+        return Some("HEETR_SWEEP_E2E is not 1 (end-to-end tier)".into());
+    }
+    let py = repo_root().join(".venv/bin/python");
+    let ok = std::process::Command::new(&py)
+        .args(["-c", "import metaworld"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    (!ok).then(|| {
+        format!(
+            "no Meta-World in {} (scripts/setup_python.sh)",
+            py.display()
+        )
+    })
+}
+
+/// The same model, untrained: what a pipeline that learns nothing would evaluate.
+fn untrained_like(ckpt: &Path, out: &Path) {
+    let cfg: ModelConfig = serde_json::from_slice(
+        &std::fs::read(ckpt.join(heetr_core::checkpoint::CONFIG_FILE)).unwrap(),
+    )
+    .unwrap();
+    Heetr::new(&cfg, &Device::flex())
+        .unwrap()
+        .save(out)
+        .unwrap();
+}
+
+#[test]
+fn behaviour_cloning_two_demos_succeeds_from_their_starts() {
+    if let Some(why) = skip_reason() {
+        eprintln!("SKIPPED behaviour_cloning_two_demos_succeeds_from_their_starts: {why}");
+        return;
+    }
+    let w = tempfile::tempdir().unwrap();
+    let p = |s: &str| w.path().join(s).display().to_string();
+    heetr(&[
+        "collect",
+        "metaworld",
+        "--tasks",
+        TASK,
+        "--episodes",
+        "2",
+        "--out",
+        &p("demos"),
+    ]);
+    let o = heetr(&[
+        "pretrain",
+        "--config",
+        CONFIG,
+        "--set",
+        &format!("datasets.0.path={}", p("demos")),
+        "--out",
+        &p("run"),
+    ]);
+    assert!(text(&o).contains("2 episodes"), "{}", text(&o));
+    let steps = heetr_core::checkpoint::step_checkpoints(&w.path().join("run"));
+    let (_, last) = steps.last().expect("a checkpoint");
+    untrained_like(last, &w.path().join("untrained"));
+    heetr(&[
+        "eval",
+        "--checkpoint",
+        &p("run"),
+        "--checkpoint",
+        &p("untrained"),
+        "--task",
+        TASK,
+        "--split",
+        "train",
+        "--episodes",
+        "2",
+        "--max-steps",
+        MAX_STEPS,
+        "--out",
+        &p("eval"),
+    ]);
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(w.path().join("eval/results.json")).unwrap())
+            .unwrap();
+    eprintln!("{}", serde_json::to_string_pretty(&r["groups"]).unwrap());
+    assert_eq!(r["split"], "train");
+    // The starts are the demos' own: the env reports the same variation details that
+    // collection recorded in each episode.
+    let demos = heetr_data::Dataset::open(w.path().join("demos")).unwrap();
+    let (trained, untrained) = (&r["groups"][0], &r["groups"][1]);
+    for ep in trained["episodes"].as_array().unwrap() {
+        let v = ep["variation"].as_u64().unwrap();
+        let demo = demos
+            .episodes()
+            .iter()
+            .find(|e| e.meta.info.variation == Some(v))
+            .unwrap_or_else(|| panic!("no demo of variation {v}"));
+        let rand_vec = demo.meta.info.extra.get("rand_vec").expect("rand_vec");
+        assert_eq!(ep["start"]["rand_vec"].as_str(), Some(rand_vec.as_str()));
+    }
+    let mse = |g: &serde_json::Value| g["expert_state_action_mse"].as_f64().unwrap();
+    let successes = |g: &serde_json::Value| g["successes"].as_u64().unwrap();
+    assert_eq!(
+        successes(untrained),
+        0,
+        "an untrained policy succeeded: the test cannot tell learning from luck"
+    );
+    assert!(
+        successes(trained) >= 1,
+        "the trained policy succeeded from {} of 2 of its own demos' starts",
+        successes(trained)
+    );
+    assert!(
+        mse(trained) < 0.5 * mse(untrained),
+        "action MSE on the demos' trajectories: trained {} vs untrained {}",
+        mse(trained),
+        mse(untrained)
+    );
+}
