@@ -76,8 +76,7 @@ case "$BUDGET" in
   cpu)
     TASKS='"door-lock-v3", "box-close-v3"'; DEMOS='10'; NSEEDS=${SEEDS:-3}
     METHODS='"no-pretraining", "no-video", "heetr"'; PRETRAINS="heetr no-video"
-    SFX=-tiny; PRE_STEPS=600; CELL_STEPS=300; EPISODES=10; MAX_STEPS=250
-    STEPSET='"train.checkpoint_every=100", "train.validate_every=100", "train.health_every=100"' ;;
+    SFX=-cpu; PRE_STEPS=""; CELL_STEPS=""; EPISODES=10; MAX_STEPS=250; STEPSET="" ;;
   paper)
     TASKS='"door-lock-v3", "door-unlock-v3", "hand-insert-v3", "bin-picking-v3", "box-close-v3"'
     DEMOS='5, 10, 25, 50, 75'; NSEEDS=${SEEDS:-10}

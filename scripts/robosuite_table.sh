@@ -2,7 +2,7 @@
 # Reproduce the paper's robosuite table (section 3: single-task BC, no pretraining, 9 Panda tasks,
 # 75 demos each, success over 5 seeds) through `heetr sweep`.
 #
-#   scripts/robosuite_table.sh [--budget tiny|paper] [--launcher local|slurm] [--seeds N] [--out DIR]
+#   scripts/robosuite_table.sh [--budget tiny|cpu|paper] [--launcher local|slurm] [--seeds N] [--out DIR]
 #                              [-j K] [--tasks T1,T2,..] [--episodes N] [--device D] [--table-only]
 #                              [-- EXTRA `heetr sweep run` FLAGS]
 #
@@ -17,6 +17,10 @@
 #   tiny   all 9 tasks, 3 demos each, 1 seed, configs/robosuite/bc-tiny.toml for 20 steps at batch
 #          8, 2 eval episodes of at most 60 steps: a smoke test of ~10 min on 2 CPU cores (9 min 52 s
 #          on the loaded development machine) whose success rates mean nothing.
+#   cpu    Lift, Door, PickPlaceCan (--tasks for others), 20 demos each (agentview only), 3 seeds,
+#          configs/robosuite/bc-cpu.toml (the small GroupNorm encoder, proprio fed, 600 steps of
+#          16 windows), 10 eval episodes of at most 200 steps; designed for <= 60 min on 2 cores
+#          (see docs/RESULTS.md for what has been measured of it).
 #   paper  9 tasks x 5 seeds = 45 cells, 75 demos each, configs/robosuite/bc.toml (10 epochs of 500
 #          batches of 256 windows of length 30, 2 cameras, lr 5e-4), 50 eval episodes of at most 700
 #          steps (PLEX's cap), 4 env servers per eval. A GPU-cluster job, one GPU per cell:
@@ -59,7 +63,7 @@ while [ $# -gt 0 ]; do
     *) usage "unknown argument $1" ;;
   esac
 done
-case "$BUDGET" in tiny|paper) ;; *) usage "--budget must be tiny or paper" ;; esac
+case "$BUDGET" in tiny|cpu|paper) ;; *) usage "--budget must be tiny, cpu or paper" ;; esac
 case "$LAUNCHER" in local|slurm) ;; *) usage "--launcher must be local or slurm" ;; esac
 posint() { [[ $2 =~ ^[1-9][0-9]*$ ]] || usage "$1 must be a positive integer (got '$2')"; }
 [ -z "$SEEDS" ] || posint --seeds "$SEEDS"
@@ -71,6 +75,7 @@ for t in ${TASKS//,/ }; do
   [[ " $ALL_TASKS " == *" $t "* ]] || usage "unknown task '$t' (use: $ALL_TASKS)"
   TASKLIST+=("$t")
 done
+TASKS_GIVEN=("${TASKLIST[@]}")
 [ ${#TASKLIST[@]} -gt 0 ] || read -r -a TASKLIST <<<"$ALL_TASKS"
 
 source "$ROOT/scripts/lib/common.sh"
@@ -83,6 +88,7 @@ DATA=$OUT/data
 SPEC=$OUT/robosuite_table.toml
 
 # ---------------------------------------------------------------- budget
+CAMERAS=agentview,robot0_eye_in_hand
 case "$BUDGET" in
   tiny)
     DEMOS=3; NSEEDS=${SEEDS:-1}; CONFIG=configs/robosuite/bc-tiny.toml; EVAL_WORKERS=1
@@ -91,6 +97,11 @@ case "$BUDGET" in
   paper)
     DEMOS=75; NSEEDS=${SEEDS:-5}; CONFIG=configs/robosuite/bc.toml; EVAL_WORKERS=4
     EPISODES=${EPISODES:-50}; MAX_STEPS=700; CSET="" ;;
+  cpu)
+    DEMOS=20; NSEEDS=${SEEDS:-3}; CONFIG=configs/robosuite/bc-cpu.toml; EVAL_WORKERS=2
+    EPISODES=${EPISODES:-10}; MAX_STEPS=200; CSET=""
+    [ ${#TASKS_GIVEN[@]} -gt 0 ] || TASKLIST=(Lift Door PickPlaceCan)
+    CAMERAS=agentview ;;
 esac
 CSET="\"train.device=$DEVICE\"${CSET:+, $CSET}"
 SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))
@@ -101,7 +112,7 @@ TASKS_CSV=$(IFS=,; echo "${TASKLIST[*]}")
 if [ "$TABLE_ONLY" = 0 ]; then
   step "collect ($BUDGET: $DEMOS demos of ${#TASKLIST[@]} task(s)) into $DATA"
   "$HEETR" collect robosuite --tasks "$TASKS_CSV" --episodes "$DEMOS" --only-successful \
-    --cameras agentview,robot0_eye_in_hand --workers "${HEETR_COLLECT_WORKERS:-2}" \
+    --cameras "$CAMERAS" --workers "${HEETR_COLLECT_WORKERS:-2}" \
     --python "$PY" --out "$DATA"
 fi
 
