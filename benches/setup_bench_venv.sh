@@ -9,5 +9,5 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 echo '*' > "$VENV/.gitignore"   # never committed
 "$VENV/bin/pip" install --quiet --upgrade pip
-"$VENV/bin/pip" install --quiet torch numpy
+nice -n 19 "$VENV/bin/pip" install --quiet -r benches/requirements.txt   # pinned
 "$VENV/bin/python" -c 'import torch, numpy; print("torch", torch.__version__, "numpy", numpy.__version__)'

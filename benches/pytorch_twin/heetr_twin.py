@@ -9,7 +9,9 @@ warm-up, global-norm clip 0.25. Crops are done on the host in uint8, as in Rust.
 
 Usage: python heetr_twin.py train <paper|small> <batch> <steps>
        python heetr_twin.py infer <paper|small> <steps>
-Prints one JSON object per measurement.
+       python heetr_twin.py cache|dedup <paper|small> <batch> <steps> <layout.json>
+Prints one JSON object per measurement. cache|dedup are the "encode each frame once" paths of
+heetr-train (encode.rs), on the windows `bench_fast_paths layout` prints (see fast_paths below).
 """
 import json
 import math
@@ -25,9 +27,15 @@ import torch.nn.functional as F
 torch.set_num_threads(2)
 torch.set_flush_denormal(True)  # without it timings swing 5x on this CPU (denormals)
 
-PAPER = dict(cams=1, image=84, crop=76, encoder="resnet18", kp=32, feat=64, proprio=18, action=4,
-             window=30, width=256, heads=4, layers=3, dropout=0.2, edrop=0.1)
-SMALL = dict(PAPER, image=72, crop=64, encoder="small", width=128)
+PAPER = dict(cams=1, image=84, crop=76, encoder="resnet18", norm="batch", learn_temp=False, kp=32,
+             feat=64, proprio=18, action=4, window=30, width=256, heads=4, layers=3, dropout=0.2,
+             edrop=0.1)
+# ModelConfig::small(): GroupNorm (16 groups), learned spatial-softmax temperature.
+SMALL = dict(PAPER, image=72, crop=64, encoder="small", norm="group", learn_temp=True, width=128)
+
+
+def norm2d(kind, ch):
+    return nn.BatchNorm2d(ch) if kind == "batch" else nn.GroupNorm(min(16, ch), ch)
 
 
 class BasicBlock(nn.Module):
@@ -50,6 +58,7 @@ class BasicBlock(nn.Module):
 class CameraEncoder(nn.Module):
     def __init__(self, c):
         super().__init__()
+        self.log_t = nn.Parameter(torch.zeros(1)) if c["learn_temp"] else None
         if c["encoder"] == "resnet18":
             layers = [nn.Conv2d(3, 64, 7, 2, 3, bias=False), nn.BatchNorm2d(64), nn.ReLU(),
                       nn.MaxPool2d(3, 2, 1)]
@@ -60,8 +69,9 @@ class CameraEncoder(nn.Module):
                     cin = cout
             cout = 512
         else:
-            layers = [nn.Conv2d(3, 32, 3, 2, 1), nn.ReLU(), nn.Conv2d(32, 64, 3, 2, 1), nn.ReLU(),
-                      nn.Conv2d(64, 64, 3, 2, 1), nn.ReLU()]
+            layers = []
+            for cin, cout in [(3, 32), (32, 64), (64, 64)]:
+                layers += [nn.Conv2d(cin, cout, 3, 2, 1, bias=False), norm2d(c["norm"], cout), nn.ReLU()]
             cout = 64
         self.trunk = nn.Sequential(*layers)
         self.kp = nn.Conv2d(cout, c["kp"], 1)
@@ -69,6 +79,8 @@ class CameraEncoder(nn.Module):
 
     def forward(self, x):
         m = self.kp(self.trunk(x))
+        if self.log_t is not None:
+            m = m * torch.exp(-self.log_t)
         n, k, h, w = m.shape
         p = F.softmax(m.reshape(n, k, h * w), dim=2)
         ys, xs = torch.meshgrid(torch.linspace(-1, 1, h), torch.linspace(-1, 1, w), indexing="ij")
@@ -238,11 +250,135 @@ def infer_bench(c, steps):
                         ms_per_step=round(1e3 * statistics.median(times[1:]), 2)))
     return out
 
+# ---- "Encode each frame once" (heetr-train encode.rs), for bench_fast_paths' equal-work twin ----
+#
+# The windows come from `bench_fast_paths layout` (the Rust sampler's batches over its 10 synthetic
+# demos): per window its episode, goal episode, and per step the episode step and a real-step mask
+# (left padding is not encoded, as in Rust). Pixels are random uint8 (they do not change the work).
+#   cache: fine-tuning step as PLEX's (encoders + image tokens and the transformer's input side and
+#          blocks but the last frozen); per-window re-encodes every image (train mode, random crops,
+#          no gradient), fast gathers embeddings encoded once in eval mode with centre crops.
+#   dedup: everything trains; fast encodes each distinct goal and (episode, step) frame once (one
+#          random crop each) and gathers the embeddings back to the windows (the gather's backward
+#          sums the windows' gradients).
+
+
+class Plan:
+    """The images one side of a step encodes, and where each window slot reads its embedding."""
+
+    def __init__(self, batch, w, distinct):
+        rows, self.images = {}, []  # images: ("g", episode) or ("f", episode, step)
+
+        def row(key):
+            if not distinct or key not in rows:
+                rows[key] = len(self.images)
+                self.images.append(key)
+            return rows[key]
+
+        self.goal_row = [row(("g", g)) for g in batch["goal_episode"]]
+        ep, st, ok = batch["episode"], batch["step"], batch["valid"]
+        self.frame_row = [row(("f", ep[r // w], st[r])) if ok[r] else -1 for r in range(len(st))]
+
+
+def masked_losses(a, e, tgt, action, valid):
+    """L_A over real steps + L_V^(1) over real (t, t+1) pairs, stop-grad target (as losses())."""
+    am = valid.float()
+    la = (((a - action) ** 2).mean(-1) * am).sum() / am.sum().clamp(min=1)
+    vm = (valid[:, :-1] & valid[:, 1:]).float()
+    lv = (((e[:, :-1] - tgt[:, 1:].detach()) ** 2).mean(-1) * vm).sum() / vm.sum().clamp(min=1)
+    return la + lv
+
+
+def fast_paths(c, bench, b, steps, layout_path):
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    lay = json.load(open(layout_path))
+    w, s, nc, fd = c["window"], c["image"], c["cams"], c["feat"]
+    assert lay["window"] == w and len(lay["batches"]) >= steps and len(lay["batches"][0]["episode"]) == b
+    # Per camera and episode [T, S, S, 3]; the goal image is the episode's last frame.
+    eps = [[rng.integers(0, 256, (t, s, s, 3), dtype=np.uint8) for t in lay["lengths"]] for _ in range(nc)]
+
+    def pixels(cam, key):
+        return eps[cam][key[1]][-1] if key[0] == "g" else eps[cam][key[1]][key[2]]
+
+    def encode(images, train):  # one encoder call per camera -> [N, nc * F]
+        return torch.cat([enc(crop(np.stack([pixels(i, k) for k in images]), c["crop"], train, rng))
+                          for i, enc in enumerate(m.encoders)], 1)
+
+    m = Heetr(c).train()
+    if bench == "cache":
+        frozen = [m.encoders, m.image_tokens, m.goal_proj, m.pos, m.ln, *m.blocks[:-1]]
+        for p in nn.ModuleList(frozen).parameters():
+            p.requires_grad_(False)
+        # The cache: every frame and goal, once, in eval mode with centre crops (chunks of 256).
+        t0 = time.perf_counter()
+        keys = [("f", e, t) for e, n in enumerate(lay["lengths"]) for t in range(n)]
+        keys += [("g", e) for e in range(len(lay["lengths"]))]
+        m.encoders.eval()
+        with torch.no_grad():
+            table = torch.cat([encode(keys[i:i + 256], False) for i in range(0, len(keys), 256)])
+        m.encoders.train()
+        index = {k: i + 1 for i, k in enumerate(keys)}  # row 0: zeros, for padded steps
+        table = torch.cat([torch.zeros(1, table.shape[1]), table]).numpy()
+        print(f"cache: {len(keys)} images, {table.nbytes / 2**20:.2f} MiB, built in "
+              f"{time.perf_counter() - t0:.1f} s", flush=True)
+    trainable = [p for p in m.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(trainable, lr=5e-4, weight_decay=1e-5)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: min((i + 1) / 200, 1))
+    slow, fast, counts = [], [], {}
+    # Warm-up, not timed: one step per side on the first 4 windows of batch 0 (as the Rust bench).
+    b0, k = lay["batches"][0], min(4, b)
+    warm = dict(episode=b0["episode"][:k], goal_episode=b0["goal_episode"][:k], step=b0["step"][:k * w],
+                valid=b0["valid"][:k * w])
+    for step, bat in [(None, warm)] + list(enumerate(lay["batches"][:steps])):
+        n = len(bat["episode"])
+        valid = torch.tensor(bat["valid"]).reshape(n, w)
+        proprio = (torch.rand(n, w, c["proprio"]) * 2 - 1) * valid[..., None]
+        action = (torch.rand(n, w, c["action"]) * 2 - 1) * valid[..., None]
+        plans = {"per-window": Plan(bat, w, False), "fast": Plan(bat, w, True)}
+        for side in ("per-window", "fast"):
+            p = plans[side]
+            t0 = time.perf_counter()
+            if side == "fast" and bench == "cache":
+                gf = torch.from_numpy(table[[index[("g", g)] for g in bat["goal_episode"]]])
+                ff = torch.from_numpy(table[[index[("f", bat["episode"][r // w], t)] if ok else 0
+                                             for r, (t, ok) in enumerate(zip(bat["step"], bat["valid"]))]])
+                n_enc = 0
+            else:
+                enc = encode(p.images, True)  # frozen (cache) encoders: no graph is recorded
+                padded = torch.cat([torch.zeros(1, enc.shape[1]), enc])
+                gf = enc[p.goal_row]
+                ff = padded[[r + 1 for r in p.frame_row]]
+                n_enc = len(p.images)
+            a, e, tgt = m.forward_features(gf, ff, proprio, action, valid)
+            loss = masked_losses(a, e, tgt, action, valid)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(trainable, 0.25)
+            opt.step()
+            sched.step()
+            secs = time.perf_counter() - t0
+            if step is None:
+                print(f"warm-up ({n} windows) {side}: {secs:.3f} s, {n_enc} encoder inputs", flush=True)
+                continue
+            counts[side] = n_enc
+            print(f"step {step} {side}: {secs:.3f} s, {n_enc} encoder inputs, {n / secs:.2f} windows/s",
+                  flush=True)
+            (fast if side == "fast" else slow).append(secs)
+    ms, mf = (sorted(v)[len(v) // 2] for v in (slow, fast))  # the Rust bench's median (upper)
+    return dict(impl="pytorch", torch=torch.__version__, bench=bench, batch=b, steps=steps,
+                inputs_per_window=counts["per-window"], inputs_fast=counts["fast"],
+                per_window_s=round(ms, 3), fast_s=round(mf, 3), speedup=round(ms / mf, 2))
+
 
 def main():
     mode, model = sys.argv[1], sys.argv[2]
     c = PAPER if model == "paper" else SMALL
-    if mode == "train":
+    if mode in ("cache", "dedup"):
+        r = fast_paths(c, mode, int(sys.argv[3]), int(sys.argv[4]), sys.argv[5])
+        r["model"] = model
+        print(json.dumps(r))
+    elif mode == "train":
         r = train_bench(c, int(sys.argv[3]), int(sys.argv[4]))
         r["model"] = model
         print(json.dumps(r))

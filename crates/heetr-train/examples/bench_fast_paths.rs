@@ -7,10 +7,15 @@
 //!   window's frames.
 //!
 //! ```text
-//! cargo run --release -p heetr-train --example bench_fast_paths -- cache|dedup small|paper BATCH STEPS [ROUNDS]
+//! cargo run --release -p heetr-train --example bench_fast_paths -- cache|dedup|layout small|paper BATCH STEPS [ROUNDS]
 //! ```
-//! Each round runs the per-window step then the fast step (interleaved), on the same batches.
+//! After one untimed warm-up step per side on the first 4 windows of batch 0, each round runs
+//! the per-window step then the fast step (interleaved), on the same batches.
 //! Prints one line per measured step and a JSON summary (median step seconds per side).
+//!
+//! `layout` trains nothing: it prints, as one JSON object, the episode lengths and the frame
+//! identities of the same batches (episode, goal episode, step and real-step mask per window),
+//! so the PyTorch twin (`benches/pytorch_twin/heetr_twin.py cache|dedup`) runs the same windows.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -37,14 +42,43 @@ fn input_of(cfg: &ModelConfig, b: Batch) -> ModelInput {
     .expect("batch matches the model")
 }
 
+/// Windows of the untimed warm-up step.
+const WARMUP: usize = 4;
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
     v[v.len() / 2]
 }
 
+/// Episode lengths and batches `0..n`'s frame identities, as JSON (the `layout` mode).
+fn layout(
+    ds: &Dataset,
+    sampler: &WindowSampler,
+    n: usize,
+) -> Result<serde_json::Value, Box<dyn std::error::Error>> {
+    let lengths: Vec<u64> = ds
+        .episodes()
+        .iter()
+        .map(|e| e.meta.num_steps as u64)
+        .collect();
+    let mut batches = Vec::new();
+    for i in 0..n {
+        let b = sampler.batch(i as u64)?;
+        batches.push(serde_json::json!({
+            "episode": b.episode,
+            "goal_episode": b.goal_episode,
+            "step": b.timestep,
+            "valid": b.valid,
+        }));
+    }
+    Ok(
+        serde_json::json!({ "window": sampler.config().window, "lengths": lengths, "batches": batches }),
+    )
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().skip(1).collect();
-    let usage = "usage: bench_fast_paths cache|dedup small|paper BATCH STEPS [ROUNDS]";
+    let usage = "usage: bench_fast_paths cache|dedup|layout small|paper BATCH STEPS [ROUNDS]";
     let (what, size) = (a.first().ok_or(usage)?, a.get(1).ok_or(usage)?);
     let batch: usize = a.get(2).ok_or(usage)?.parse()?;
     let steps: usize = a.get(3).ok_or(usage)?.parse()?;
@@ -77,6 +111,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         seed: 1,
     };
     let sampler = WindowSampler::new(&ds, sc, Arc::new(EpisodeCache::new(1 << 30)))?;
+    if what == "layout" {
+        println!("{}", layout(&ds, &sampler, rounds * steps)?);
+        let _ = std::fs::remove_dir_all(&dir);
+        return Ok(());
+    }
     let dev = Device::flex().autodiff();
     dev.seed(0);
     let mut model = Heetr::new(&cfg, &dev)?;
@@ -108,44 +147,71 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let weights = LossWeights::default();
     let (mut slow, mut fast) = (Vec::new(), Vec::new());
+    let mut inputs = (0, 0); // encoder inputs of the last batch: per-window, fast
     let mut opt = Optimizer::new(OptimConfig::default());
-    for r in 0..rounds {
-        for s in 0..steps {
-            let b = sampler.batch((r * steps + s) as u64)?;
-            let ids = FrameIds::of(&b);
-            let input = input_of(&cfg, b);
-            let plan = Plan::new(&input, &ids);
-            for side in ["per-window", "fast"] {
-                let t = Instant::now();
-                let mut rng = ChaCha8Rng::seed_from_u64(s as u64);
-                let feats = match (side, &cache) {
-                    ("per-window", _) => model.encode(&input, true),
-                    (_, Some(c)) => c
-                        .features(0, false, &input, &ids, &mut rng, &dev)
-                        .expect("video"),
-                    (_, None) => encode_distinct(&model, &input, &plan, &mut rng, true),
-                };
-                let out = model.forward_features(&feats, StepData::from(&input), true);
-                let l = losses(&out, &input, weights, true);
-                let (m, _) = opt.step(model, l.total);
-                model = m;
-                let secs = t.elapsed().as_secs_f64();
-                let encoded = match (side, cached) {
-                    ("per-window", _) => plan.total(),
-                    (_, true) => 0,
-                    (_, false) => plan.distinct(),
-                };
-                println!(
-                    "round {r} step {s} {side}: {secs:.3} s, {encoded} encoder inputs, {:.2} windows/s",
-                    batch as f64 / secs
-                );
-                if side == "fast" { &mut fast } else { &mut slow }.push(secs);
+    // Warm-up, not timed: one step per side on the first WARMUP windows of batch 0 (the same
+    // draws: a window's draw does not depend on the batch size), as the PyTorch twin does.
+    let warm = WindowSampler::new(
+        &ds,
+        SamplerConfig {
+            window: cfg.window,
+            batch_size: batch.min(WARMUP),
+            goal: GoalSource::SameEpisode,
+            seed: 1,
+        },
+        sampler.cache().clone(),
+    )?;
+    for job in std::iter::once(None).chain((0..rounds * steps).map(Some)) {
+        let b = match job {
+            None => warm.batch(0)?,
+            Some(i) => sampler.batch(i as u64)?,
+        };
+        let (r, s) = job.map_or((0, 0), |i| (i / steps, i % steps));
+        let n = b.batch_size;
+        let ids = FrameIds::of(&b);
+        let input = input_of(&cfg, b);
+        let plan = Plan::new(&input, &ids);
+        for side in ["per-window", "fast"] {
+            let t = Instant::now();
+            let mut rng = ChaCha8Rng::seed_from_u64(s as u64);
+            let feats = match (side, &cache) {
+                ("per-window", _) => model.encode(&input, true),
+                (_, Some(c)) => c
+                    .features(0, false, &input, &ids, &mut rng, &dev)
+                    .expect("video"),
+                (_, None) => encode_distinct(&model, &input, &plan, &mut rng, true),
+            };
+            let out = model.forward_features(&feats, StepData::from(&input), true);
+            let l = losses(&out, &input, weights, true);
+            let (m, _) = opt.step(model, l.total);
+            model = m;
+            let secs = t.elapsed().as_secs_f64();
+            let encoded = match (side, cached) {
+                ("per-window", _) => plan.total(),
+                (_, true) => 0,
+                (_, false) => plan.distinct(),
+            };
+            if job.is_none() {
+                println!("warm-up ({n} windows) {side}: {secs:.3} s, {encoded} encoder inputs");
+                continue;
             }
+            println!(
+                "round {r} step {s} {side}: {secs:.3} s, {encoded} encoder inputs, {:.2} windows/s",
+                n as f64 / secs
+            );
+            if side == "fast" { &mut fast } else { &mut slow }.push(secs);
+            *if side == "fast" {
+                &mut inputs.1
+            } else {
+                &mut inputs.0
+            } = encoded;
         }
     }
     let (ms, mf) = (median(slow), median(fast));
     println!(
-        "{{\"bench\": \"{what}\", \"model\": \"{size}\", \"batch\": {batch}, \"per_window_s\": {ms:.3}, \"fast_s\": {mf:.3}, \"speedup\": {:.2}}}",
+        "{{\"impl\": \"burn\", \"bench\": \"{what}\", \"model\": \"{size}\", \"batch\": {batch}, \"steps\": {steps}, \"inputs_per_window\": {}, \"inputs_fast\": {}, \"per_window_s\": {ms:.3}, \"fast_s\": {mf:.3}, \"speedup\": {:.2}}}",
+        inputs.0,
+        inputs.1,
         ms / mf
     );
     let _ = std::fs::remove_dir_all(&dir);
