@@ -215,3 +215,27 @@ fn best_is_chosen_by_the_action_loss_or_the_total_and_finetune_records_it() {
     let step = argmin(&val_scores(&done[0], BestMetric::Action)).0;
     assert_eq!(rec["init"]["step"].as_u64(), Some(step));
 }
+
+/// The end-to-end tier's configs (configs/test/) are checked in the default tier too, so a model
+/// or config change that breaks them shows up before the minutes-long tests run.
+#[test]
+fn test_configs_parse_and_pass_the_static_checks() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/test");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let c =
+            heetr_train::config::load(&p, &[]).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        let model = c
+            .model
+            .clone()
+            .expect("configs/test train from scratch: [model] given");
+        model
+            .validate()
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        heetr_train::data::check_static(&c, &model)
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        n += 1;
+    }
+    assert!(n >= 1, "no config in {}", dir.display());
+}
