@@ -1,9 +1,11 @@
 //! The learning sanity test: does the loop close? Collect two demos of one Meta-World task
 //! (train variations 0 and 1), behaviour-clone them from scratch with
 //! `configs/test/learning-sanity.toml`, then `heetr eval --split train` from exactly those starts.
-//! The trained policy must succeed from at least one of them and imitate the expert far better
-//! than the same model untrained, which must succeed from none: a pipeline that does not learn
-//! (a blind encoder, a broken loss, mismatched starts or goals) fails here.
+//! The trained policy (one of its checkpoints at 200, 300, 400 steps: which start succeeds
+//! flips between them) must succeed from at least one of them, and every one of those checkpoints
+//! must imitate the expert far better than the same model untrained, which must succeed from none:
+//! a pipeline that does not learn (a blind encoder, a broken loss, mismatched starts or goals)
+//! fails here.
 //!
 //! End-to-end tier (minutes, not seconds; see tests/README.md): runs with HEETR_SWEEP_E2E=1 and
 //! a Meta-World venv (scripts/setup_python.sh), else says SKIPPED and why. Built as a test target
@@ -95,14 +97,19 @@ fn behaviour_cloning_two_demos_succeeds_from_their_starts() {
     ]);
     assert!(text(&o).contains("2 episodes"), "{}", text(&o));
     let steps = heetr_core::checkpoint::step_checkpoints(&w.path().join("run"));
-    let (_, last) = steps.last().expect("a checkpoint");
-    untrained_like(last, &w.path().join("untrained"));
-    heetr(&[
-        "eval",
-        "--checkpoint",
-        &p("run"),
-        "--checkpoint",
-        &p("untrained"),
+    let kept: Vec<u64> = steps.iter().map(|s| s.0).collect();
+    assert_eq!(
+        kept,
+        [200, 300, 400],
+        "the config keeps the plateau's checkpoints"
+    );
+    untrained_like(&steps[0].1, &w.path().join("untrained"));
+    let mut args: Vec<String> = vec!["eval".into()];
+    for (_, dir) in &steps {
+        args.extend(["--checkpoint".into(), dir.display().to_string()]);
+    }
+    args.extend(["--checkpoint".into(), p("untrained")]);
+    for a in [
         "--task",
         TASK,
         "--split",
@@ -111,44 +118,64 @@ fn behaviour_cloning_two_demos_succeeds_from_their_starts() {
         "2",
         "--max-steps",
         MAX_STEPS,
-        "--out",
-        &p("eval"),
-    ]);
+        "--workers",
+        "2",
+    ] {
+        args.push(a.into());
+    }
+    args.extend(["--out".into(), p("eval")]);
+    heetr(&args.iter().map(String::as_str).collect::<Vec<_>>());
     let r: serde_json::Value =
         serde_json::from_slice(&std::fs::read(w.path().join("eval/results.json")).unwrap())
             .unwrap();
-    eprintln!("{}", serde_json::to_string_pretty(&r["groups"]).unwrap());
     assert_eq!(r["split"], "train");
     // The starts are the demos' own: the env reports the same variation details that
     // collection recorded in each episode.
     let demos = heetr_data::Dataset::open(w.path().join("demos")).unwrap();
-    let (trained, untrained) = (&r["groups"][0], &r["groups"][1]);
-    for ep in trained["episodes"].as_array().unwrap() {
-        let v = ep["variation"].as_u64().unwrap();
-        let demo = demos
-            .episodes()
-            .iter()
-            .find(|e| e.meta.info.variation == Some(v))
-            .unwrap_or_else(|| panic!("no demo of variation {v}"));
-        let rand_vec = demo.meta.info.extra.get("rand_vec").expect("rand_vec");
-        assert_eq!(ep["start"]["rand_vec"].as_str(), Some(rand_vec.as_str()));
+    let groups = r["groups"].as_array().unwrap();
+    for g in groups {
+        for ep in g["episodes"].as_array().unwrap() {
+            let v = ep["variation"].as_u64().unwrap();
+            let demo = demos
+                .episodes()
+                .iter()
+                .find(|e| e.meta.info.variation == Some(v))
+                .unwrap_or_else(|| panic!("no demo of variation {v}"));
+            let rand_vec = demo.meta.info.extra.get("rand_vec").expect("rand_vec");
+            assert_eq!(ep["start"]["rand_vec"].as_str(), Some(rand_vec.as_str()));
+        }
     }
     let mse = |g: &serde_json::Value| g["expert_state_action_mse"].as_f64().unwrap();
     let successes = |g: &serde_json::Value| g["successes"].as_u64().unwrap();
+    let (trained, untrained) = groups.split_at(steps.len());
+    let untrained = &untrained[0];
+    for (g, (step, _)) in trained.iter().zip(&steps) {
+        eprintln!(
+            "step {step}: {}/2 successes, action MSE {:.4}",
+            successes(g),
+            mse(g)
+        );
+    }
+    eprintln!(
+        "untrained: {}/2 successes, action MSE {:.4}",
+        successes(untrained),
+        mse(untrained)
+    );
     assert_eq!(
         successes(untrained),
         0,
         "an untrained policy succeeded: the test cannot tell learning from luck"
     );
     assert!(
-        successes(trained) >= 1,
-        "the trained policy succeeded from {} of 2 of its own demos' starts",
-        successes(trained)
+        trained.iter().any(|g| successes(g) >= 1),
+        "no checkpoint at 200-400 steps succeeded from its own demos' starts"
     );
-    assert!(
-        mse(trained) < 0.5 * mse(untrained),
-        "action MSE on the demos' trajectories: trained {} vs untrained {}",
-        mse(trained),
-        mse(untrained)
-    );
+    for (g, (step, _)) in trained.iter().zip(&steps) {
+        assert!(
+            mse(g) < 0.25 * mse(untrained),
+            "step {step}: action MSE on the demos' trajectories {} vs untrained {}",
+            mse(g),
+            mse(untrained)
+        );
+    }
 }
