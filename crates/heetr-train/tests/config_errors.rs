@@ -151,7 +151,7 @@ fn unknown_keys_and_bad_values() {
 fn shipped_configs_parse_and_pass_the_static_checks() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
     let mut n = 0;
-    for sub in ["metaworld", "robosuite"] {
+    for sub in ["metaworld", "robosuite", "figure2", "test"] {
         for e in std::fs::read_dir(root.join(sub)).unwrap() {
             let p = e.unwrap().path();
             let c = heetr_train::config::load(&p, &[])
@@ -169,7 +169,7 @@ fn shipped_configs_parse_and_pass_the_static_checks() {
             n += 1;
         }
     }
-    assert_eq!(n, 8);
+    assert_eq!(n, 16, "every shipped config is checked (9 metaworld, 3 robosuite, 3 figure2, 1 test)");
 }
 
 #[test]
