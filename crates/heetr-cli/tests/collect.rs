@@ -1,5 +1,6 @@
 //! `heetr collect metaworld` end to end against the real env server. Needs `<repo>/.venv`
-//! (CI runs scripts/setup_python.sh first); without it these tests say so and pass vacuously.
+//! (CI runs scripts/setup_python.sh first); without it these tests print SKIPPED and pass,
+//! except under CI, where a missing venv is a failure.
 //! Episodes are capped at a few steps: CI has 2 cores.
 
 mod common;
@@ -290,9 +291,9 @@ fn robosuite_python() -> Option<std::path::PathBuf> {
 
 #[test]
 fn robosuite_lift_episode_validates_and_resumes() {
-    if robosuite_python().is_none() {
+    let Some(_py) = robosuite_python() else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("lift");
     let out_s = out.to_str().unwrap();

@@ -1,8 +1,8 @@
 //! `heetr import robomimic` end to end: python/tests/make_robomimic.py writes small robomimic
 //! files (demo_0, demo_2, demo_10; 2 cameras 8x8; values that are formulas of demo, step and
 //! index), the binary imports them, and heetr-data reads the result back. Needs `<repo>/.venv`
-//! with h5py (scripts/setup_python.sh); without it the tests say so and pass, except under CI,
-//! where a missing venv is a failure.
+//! with h5py (scripts/setup_python.sh); without it the tests print SKIPPED and pass, except
+//! under CI, where a missing venv is a failure.
 
 mod common;
 
@@ -12,15 +12,9 @@ use std::process::{Command, Output};
 use common::{episodes, fails, heetr, heetr_env, ok, repo_root, venv_python_with};
 use heetr_data::{CameraRole, Dataset, EpisodeReader};
 
-/// The venv's python when it has h5py; under CI its absence is a failure.
+/// The venv's python when it has h5py; under CI its absence is a failure (common's gate).
 fn venv_python() -> Option<PathBuf> {
-    let py = venv_python_with("h5py");
-    assert!(
-        py.is_some() || std::env::var_os("CI").is_none(),
-        "under CI: {} missing or without h5py (run scripts/setup_python.sh)",
-        repo_root().join(".venv/bin/python").display()
-    );
-    py
+    venv_python_with("h5py")
 }
 
 /// Write a test file with make_robomimic.py (`variant` as its --variant).

@@ -27,6 +27,8 @@ mod seed;
 mod settings;
 mod suite;
 mod summary;
+#[cfg(test)]
+mod tests;
 mod worker;
 
 pub use error::{CollectError, Result};

@@ -36,10 +36,11 @@ mod tests {
 
     #[test]
     fn seeds_are_stable_and_distinct() {
-        assert_eq!(
-            episode_seed(0, "door-lock-v3", 3),
-            episode_seed(0, "door-lock-v3", 3)
-        );
+        // Pinned values: the splitmix64 reference output for state 0, and one episode's seed
+        // (from an independent reimplementation). A change here changes every collected
+        // episode's noise: datasets would no longer reproduce bit for bit.
+        assert_eq!(mix(0), 0xe220_a839_7b1d_cdaf);
+        assert_eq!(episode_seed(0, "door-lock-v3", 3), 0x6dc4_a764_afa8_1f9c);
         assert_ne!(
             episode_seed(0, "door-lock-v3", 3),
             episode_seed(0, "door-lock-v3", 4)

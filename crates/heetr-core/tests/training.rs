@@ -140,22 +140,52 @@ fn gradients_reach_trainable_groups_and_never_frozen_ones() {
 #[test]
 fn stop_grad_keeps_the_video_loss_out_of_the_encoder() {
     let cfg = tiny_config();
-    let m = Heetr::new(&cfg, &ad()).unwrap();
+    let dev = ad();
+    dev.seed(0);
+    let m = Heetr::new(&cfg, &dev).unwrap();
     let i = random_input(&cfg, 2, 13);
     let w = LossWeights {
         action: 0.0,
         video: Some((1.0, 1)),
     };
     let enc = m.group_param_ids(&Group::Encoder("front".into())).unwrap();
-    let norm_of = |stop: bool| {
-        let l = losses(&m.forward(&i, false).unwrap(), &i, w, stop);
+    // The encoder's gradient norms under L_V alone, per parameter. `detach_target` hands
+    // `losses` outputs whose target is already cut from the graph: the prediction path only,
+    // whatever `losses` does with its flag.
+    let encoder_grads = |stop: bool, detach_target: bool| {
+        let mut out = m.forward(&i, false).unwrap();
+        if detach_target {
+            out.embed_target = out.embed_target.detach();
+        }
+        let l = losses(&out, &i, w, stop);
         let g = per_param_norms(&m, &GradientsParams::from_grads(l.total.backward(), &m));
-        enc.iter().filter_map(|id| g.get(id)).sum::<f64>()
+        enc.iter()
+            .map(|id| g.get(id).copied().unwrap_or(0.0))
+            .collect::<Vec<f64>>()
     };
-    // With stop-grad the encoder only feeds the prediction through its tokens (L_V's input),
-    // so it still gets some gradient; the target path alone adds more when it is not stopped.
-    let (with_stop, without) = (norm_of(true), norm_of(false));
-    assert!(without != with_stop, "{with_stop} vs {without}");
+    let prediction_only = encoder_grads(false, true);
+    let with_stop = encoder_grads(true, false);
+    let without_stop = encoder_grads(false, false);
+    let total = |g: &[f64]| g.iter().sum::<f64>();
+    // The encoder feeds the prediction (through its tokens), so it learns from L_V either way.
+    assert!(total(&prediction_only) > 0.0, "{prediction_only:?}");
+    // stop_grad = true: exactly the prediction path, the target gets no gradient.
+    for (k, (a, b)) in with_stop.iter().zip(&prediction_only).enumerate() {
+        assert!(
+            (a - b).abs() <= 1e-6 * b.max(1e-12),
+            "encoder parameter {k}: {a} with stop-grad, {b} from the prediction path alone"
+        );
+    }
+    // stop_grad = false: the target path adds its own gradient on top.
+    let diff: f64 = without_stop
+        .iter()
+        .zip(&prediction_only)
+        .map(|(a, b)| (a - b).abs())
+        .sum();
+    assert!(
+        diff > 1e-3 * total(&prediction_only),
+        "without stop-grad the target path must reach the encoder: {without_stop:?} vs {prediction_only:?}"
+    );
 }
 
 #[test]
@@ -176,8 +206,40 @@ fn global_norm_clipping_matches_the_formula() {
 
 #[test]
 fn warmup_then_constant_lr() {
+    // The default schedule's first step: lr / warmup.
     let o = Optimizer::new(OptimConfig::default());
     assert!((o.lr() - 5e-4 / 200.0).abs() < 1e-12);
+    // Through the warm-up and past it: lr * (step + 1) / warmup, then lr every step.
+    let cfg = tiny_config();
+    let dev = ad();
+    dev.seed(0);
+    let mut m = Heetr::new(&cfg, &dev).unwrap();
+    let i = random_input(&cfg, 2, 15);
+    let (lr, warmup) = (1e-3, 3);
+    let mut opt = Optimizer::new(OptimConfig {
+        lr,
+        warmup_steps: warmup,
+        ..Default::default()
+    });
+    let mut used = Vec::new();
+    for _ in 0..7 {
+        let l = losses(
+            &m.forward(&i, true).unwrap(),
+            &i,
+            LossWeights::default(),
+            true,
+        );
+        let stats;
+        (m, stats) = opt.step(m, l.total);
+        assert!(stats.applied);
+        used.push(stats.lr);
+    }
+    let want = [lr / 3.0, 2.0 * lr / 3.0, lr, lr, lr, lr, lr];
+    for (step, (u, w)) in used.iter().zip(want).enumerate() {
+        assert!((u - w).abs() < 1e-15, "step {step}: lr {u}, want {w}");
+    }
+    assert_eq!(opt.steps(), 7);
+    assert_eq!(opt.lr(), lr, "the constant phase goes on");
 }
 
 #[test]

@@ -1,5 +1,9 @@
 //! The client against fake servers (always) and the real Meta-World server (when the repo's
-//! `.venv` exists; CI creates it with scripts/setup_python.sh before the tests).
+//! `.venv` exists; CI creates it with scripts/setup_python.sh before the tests, and without it
+//! those tests fail under `CI` and print SKIPPED elsewhere: `support/python_gate.rs`).
+
+#[path = "support/python_gate.rs"]
+mod python_gate;
 
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
@@ -81,14 +85,7 @@ fn missing_python_is_a_clear_error() {
 }
 
 fn real_config() -> Option<ServerConfig> {
-    let py = repo_root().join(".venv/bin/python");
-    if !py.exists() {
-        eprintln!(
-            "skipping: {} missing (run scripts/setup_python.sh)",
-            py.display()
-        );
-        return None;
-    }
+    let py = python_gate::venv_python(&repo_root())?;
     Some(ServerConfig::new(PythonEnv {
         python: py,
         package_dir: Some(repo_root().join("python")),

@@ -105,34 +105,47 @@ pub fn episodes(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
-/// `<repo>/.venv/bin/python`, or `None` after saying the test is skipped.
-pub fn venv_python() -> Option<PathBuf> {
-    let py = repo_root().join(".venv/bin/python");
-    if py.exists() {
-        Some(py)
-    } else {
-        eprintln!(
-            "skipping: {} missing (run scripts/setup_python.sh)",
-            py.display()
-        );
-        None
+/// Whether the end-to-end tier runs (the top-level tests/, tests/README.md): `HEETR_SWEEP_E2E=1`
+/// runs it, `HEETR_SWEEP_E2E=0` skips it, and otherwise it runs when the single-node Slurm of
+/// `scripts/setup_slurm.sh` is up (its `$HEETR_SLURM_DIR/env`, default `/tmp/heetr-slurm/env`),
+/// as in CI. `Err` says why not.
+pub fn e2e_tier() -> Result<(), String> {
+    let slurm_env =
+        Path::new(&std::env::var("HEETR_SLURM_DIR").unwrap_or_else(|_| "/tmp/heetr-slurm".into()))
+            .join("env");
+    match std::env::var("HEETR_SWEEP_E2E").ok().as_deref() {
+        Some("1") => Ok(()),
+        Some("0") => Err("HEETR_SWEEP_E2E=0".into()),
+        _ if slurm_env.is_file() => Ok(()),
+        _ => Err(format!(
+            "no single-node Slurm ({} missing; scripts/setup_slurm.sh) and HEETR_SWEEP_E2E is not 1",
+            slurm_env.display()
+        )),
     }
 }
 
-/// The venv's python if `import MODULE` works in it, or `None` after saying why.
-pub fn venv_python_with(module: &str) -> Option<PathBuf> {
-    let py = venv_python()?;
-    let imports = Command::new(&py)
-        .args(["-c", &format!("import {module}")])
+/// `bash <repo>/scripts/SCRIPT ARGS` with `HEETR` set to the binary under test, to the end.
+pub fn script(name: &str, args: &[&str]) -> Output {
+    Command::new("bash")
+        .arg(repo_root().join("scripts").join(name))
+        .args(args)
+        .env("HEETR", BIN)
         .output()
-        .is_ok_and(|o| o.status.success());
-    if imports {
-        Some(py)
-    } else {
-        eprintln!(
-            "skipping: {module} does not import in {} (run scripts/setup_python.sh)",
-            py.display()
-        );
-        None
-    }
+        .unwrap()
+}
+
+/// The Python gate every venv-dependent test uses (one file, shared with heetr-env's tests):
+/// under `CI` a missing venv fails the test, elsewhere it prints `SKIPPED: <why>`.
+#[path = "../../../heetr-env/tests/support/python_gate.rs"]
+mod python_gate;
+
+/// `<repo>/.venv/bin/python`, or `None` after saying SKIPPED (a failure under `CI`).
+pub fn venv_python() -> Option<PathBuf> {
+    python_gate::venv_python(&repo_root())
+}
+
+/// The venv's python if `import MODULE` works in it, or `None` after saying SKIPPED (a failure
+/// under `CI`).
+pub fn venv_python_with(module: &str) -> Option<PathBuf> {
+    python_gate::venv_python_with(&repo_root(), module)
 }
