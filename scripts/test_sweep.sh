@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # End-to-end tests of `heetr sweep` with real training and MuJoCo evals (called by
-# crates/heetr-cli/tests/sweep.rs with HEETR_SWEEP_E2E=1, or by hand):
+# tests/sweep_e2e.rs with HEETR_SWEEP_E2E=1, or by hand):
 #   1. the tiny Figure 2 budget through the local launcher (2 cells), then an idempotent rerun
 #      that must recompute nothing;
 #   2. the same tiny grid through the Slurm launcher on the single-node cluster that

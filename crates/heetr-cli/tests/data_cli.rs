@@ -1,4 +1,5 @@
-//! `heetr data` end to end on datasets the test writes itself.
+//! `heetr data` end to end on datasets the test writes itself, and on the committed fixture
+//! (`data/fixtures/metaworld`).
 
 mod common;
 
@@ -135,4 +136,76 @@ fn user_errors_are_one_clear_line_and_exit_2() {
     }
     let t = text(&heetr(&["data", "info", d.path().to_str().unwrap()]));
     assert!(t.contains("holds no episode files"), "{t}");
+}
+
+/// The committed fixture (`data/fixtures/metaworld`, data/README.md): real collected episodes,
+/// read here without Python. The files are copied first, so the test writes nothing into the
+/// repository (a manifest records mtimes, and a checkout changes them).
+#[test]
+fn the_committed_fixture_is_real_valid_data() {
+    let src = common::repo_root().join("data/fixtures/metaworld");
+    let d = tempfile::tempdir().unwrap();
+    for name in ["door-lock", "door-unlock-video"] {
+        let to = d.path().join(name);
+        std::fs::create_dir(&to).unwrap();
+        for f in common::episodes(&src.join(name)) {
+            std::fs::copy(&f, to.join(f.file_name().unwrap())).unwrap();
+        }
+    }
+    let ms = d.path().join("door-lock");
+    let md = d.path().join("door-unlock-video");
+
+    for (dir, n) in [(&ms, 2), (&md, 1)] {
+        let o = heetr(&["data", "validate", dir.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", text(&o));
+        let want = format!("checked {n} file(s): all valid");
+        assert!(text(&o).contains(&want), "{}", text(&o));
+    }
+
+    let info = |dir: &Path| -> serde_json::Value {
+        let o = heetr(&["data", "info", dir.to_str().unwrap(), "--json"]);
+        assert!(o.status.success(), "{}", text(&o));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let j = info(&ms);
+    assert_eq!(
+        (j["episodes"].as_u64(), j["steps"].as_u64()),
+        (Some(2), Some(74 + 127))
+    );
+    assert_eq!(j["presence"]["action"], 2);
+    assert_eq!(j["presence"]["proprio"], 2);
+    let j = info(&md);
+    assert_eq!(
+        (j["episodes"].as_u64(), j["steps"].as_u64()),
+        (Some(1), Some(51))
+    );
+    assert_eq!(
+        (
+            j["presence"]["video"].as_u64(),
+            j["presence"]["action"].as_u64()
+        ),
+        (Some(1), Some(0))
+    );
+
+    let t = text(&heetr(&["data", "info", ms.to_str().unwrap()]));
+    for want in [
+        "episodes    2 (2 MS, 0 MD)",
+        "camera      corner 84x84 primary",
+        "door-lock-v3 (2)",
+        "metaworld 3.1.1",
+    ] {
+        assert!(t.contains(want), "{want:?} not in\n{t}");
+    }
+
+    let png = d.path().join("sheet.png");
+    let ep = ms.join("door-lock-v3_train_00000.mcap");
+    let o = heetr(&[
+        "data",
+        "preview",
+        ep.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
 }

@@ -1,12 +1,13 @@
 //! `heetr eval` against the real Meta-World env server (needs the repo's .venv, which
-//! scripts/setup_python.sh creates; CI always has it).
+//! scripts/setup_python.sh creates; CI always has it). Without it the tests print SKIPPED and
+//! pass, except under CI, where a missing venv is a failure.
 
 mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-use common::{heetr_cmd, heetr_env, run, text, venv_python};
+use common::{heetr_cmd, heetr_env, run, text, venv_python, venv_python_with};
 use heetr_core::{Device, Heetr, ModelConfig};
 
 /// `heetr ARGS` with the env server's interpreter given by `HEETR_PYTHON`.
@@ -277,7 +278,9 @@ m.MetaWorldEnv.step = step; sys.argv = ['heetr_env.server']; runpy.run_module('h
 
 #[test]
 fn robosuite_lift_expert_scores_through_the_same_path() {
-    let Some(py) = venv_python() else { return };
+    let Some(py) = venv_python_with("robosuite") else {
+        return;
+    };
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("lift");
     let o = heetr(
@@ -309,6 +312,27 @@ fn robosuite_lift_expert_scores_through_the_same_path() {
         "{}",
         r["versions"]
     );
+    // A robosuite task without --suite (default metaworld), and the other way round: the error
+    // names the suite to pass instead of listing the wrong suite's tasks.
+    for (args, want) in [
+        (
+            vec!["--task", "Stack"],
+            "`Stack` is a robosuite task, not a metaworld one: pass --suite robosuite",
+        ),
+        (
+            vec!["--task", "door-lock", "--suite", "robosuite"],
+            "`door-lock` is a metaworld task, not a robosuite one: pass --suite metaworld",
+        ),
+    ] {
+        let wrong = d.path().join("wrong");
+        let mut all = vec!["eval", "--policy", "expert", "--episodes", "1"];
+        all.extend(args);
+        all.extend(["--out", wrong.to_str().unwrap()]);
+        let o = heetr(&all, &py);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(text(&o).contains(want), "{}", text(&o));
+        assert!(!text(&o).contains("known v3 tasks"), "{}", text(&o));
+    }
 }
 
 #[test]

@@ -1,23 +1,16 @@
 //! `scripts/robosuite_table.sh`: the sweep spec it writes for the paper budget and the empty
-//! table (`--table-only`: no simulator, no training), its usage errors, and, in the end-to-end
-//! tier (single-node Slurm up, as in CI, or `HEETR_SWEEP_E2E=1`), one task of the tiny budget
-//! through collection, training, a 1-episode eval and the table (~1 min on 2 cores).
+//! table (`--table-only`: no simulator, no training) and its usage errors. One task of the tiny
+//! budget end to end is the end-to-end tier's `tests/robosuite_table_e2e.rs`.
 
 mod common;
 
-use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-use common::{repo_root, text, BIN};
+use common::text;
 use heetr_sweep::{JobKind, Spec};
 
 fn script(args: &[&str]) -> Output {
-    Command::new("bash")
-        .arg(repo_root().join("scripts/robosuite_table.sh"))
-        .args(args)
-        .env("HEETR", BIN)
-        .output()
-        .unwrap()
+    common::script("robosuite_table.sh", args)
 }
 
 #[test]
@@ -106,7 +99,10 @@ fn paper_budget_spec_and_an_empty_table() {
 #[test]
 fn usage_errors() {
     for (args, msg) in [
-        (&["--budget", "cpu"][..], "--budget must be tiny or paper"),
+        (
+            &["--budget", "huge"][..],
+            "--budget must be tiny, cpu or paper",
+        ),
         (&["--tasks", "Lift,lift"][..], "unknown task 'lift'"),
         (&["--seeds", "0"][..], "--seeds must be a positive integer"),
         (&["--frobnicate"][..], "unknown argument --frobnicate"),
@@ -115,35 +111,4 @@ fn usage_errors() {
         assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
         assert!(text(&o).contains(msg), "{args:?}: {}", text(&o));
     }
-}
-
-#[test]
-fn tiny_budget_one_task_end_to_end() {
-    let slurm_env =
-        Path::new(&std::env::var("HEETR_SLURM_DIR").unwrap_or_else(|_| "/tmp/heetr-slurm".into()))
-            .join("env");
-    let run = match std::env::var("HEETR_SWEEP_E2E").ok().as_deref() {
-        Some("1") => true,
-        Some("0") => false,
-        _ => slurm_env.is_file(),
-    };
-    if !run || !repo_root().join(".venv/bin/python").is_file() {
-        eprintln!("SKIPPED tiny_budget_one_task_end_to_end: needs the venv and HEETR_SWEEP_E2E=1 (or the single-node Slurm)");
-        return;
-    }
-    let d = tempfile::tempdir().unwrap();
-    let out = d.path().to_str().unwrap();
-    let args = ["--budget", "tiny", "--tasks", "Lift", "--episodes", "1"];
-    let o = script(&[&args[..], &["--out", out]].concat());
-    assert!(o.status.success(), "{}", text(&o));
-    let csv = std::fs::read_to_string(d.path().join("robosuite_table.csv")).unwrap();
-    assert!(csv.contains("\nLift,3,bc,"), "{csv}");
-    let md = std::fs::read_to_string(d.path().join("robosuite_table.md")).unwrap();
-    assert!(md.contains("| Lift | 3 | "), "{md}");
-    assert!(md.contains("(1 seed) | 97.6 |"), "{md}");
-    assert!(md.contains("1 eval episodes per seed, at most 60 steps each; checkpoint: final"));
-    // A rerun collects nothing new and recomputes no cell.
-    let o = script(&[&args[..], &["--out", out]].concat());
-    assert!(o.status.success(), "{}", text(&o));
-    assert!(text(&o).contains("0 ran, 1 skipped"), "{}", text(&o));
 }

@@ -2,14 +2,14 @@
 //! aggregation, Slurm scripts (dry run). The jobs run a stand-in `heetr` (a shell script that
 //! logs its calls and writes an eval results.json), so these tests need no simulator; the real
 //! end-to-end runs (local launcher and single-node Slurm) are `scripts/test_sweep.sh`, called
-//! from the last test here.
+//! by the end-to-end tier's `tests/sweep_e2e.rs`.
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 
-use common::{repo_root, text, BIN};
+use common::{text, BIN};
 
 const FAKE: &str = r#"#!/bin/bash
 # stand-in heetr: records its calls, fails for cells whose args mention $FAIL_MATCH
@@ -273,38 +273,6 @@ fn slurm_dry_run_writes_one_array_per_stage_with_dependencies() {
     ] {
         assert!(text.contains(want), "{want} not in\n{text}");
     }
-}
-
-/// The real runs: the tiny Figure 2 budget through the local launcher, and through the
-/// single-node Slurm that `scripts/setup_slurm.sh` started (CI: `.ci/run` calls it first).
-/// Runs when that cluster is up or HEETR_SWEEP_E2E=1 (HEETR_SWEEP_E2E=0 skips); the script
-/// says SKIP, and why, for each part it cannot run, and stops the daemons by their PIDs.
-#[test]
-fn end_to_end_scripts() {
-    let slurm_env =
-        Path::new(&std::env::var("HEETR_SLURM_DIR").unwrap_or_else(|_| "/tmp/heetr-slurm".into()))
-            .join("env");
-    let e2e = std::env::var("HEETR_SWEEP_E2E").ok();
-    let run = match e2e.as_deref() {
-        Some("1") => true,
-        Some("0") => false,
-        _ => slurm_env.is_file(),
-    };
-    if !run {
-        eprintln!(
-            "SKIPPED end_to_end_scripts: no single-node Slurm ({} missing; scripts/setup_slurm.sh) \
-             and HEETR_SWEEP_E2E is not 1",
-            slurm_env.display()
-        );
-        return;
-    }
-    let root = repo_root();
-    let st = Command::new("bash")
-        .arg(root.join("scripts/test_sweep.sh"))
-        .env("HEETR", BIN)
-        .status()
-        .unwrap();
-    assert!(st.success(), "scripts/test_sweep.sh failed");
 }
 
 #[test]

@@ -361,6 +361,36 @@ fn expert_state_action_mse(
     Ok((n > 0).then(|| (sum / n as f64, zero / n as f64)))
 }
 
+/// When the server does not know `spec.task` but another suite has a task of that name (`Stack`
+/// with the default `--suite metaworld`), the message that says which `--suite` to pass.
+fn other_suite_hint(
+    probe: &mut EnvClient,
+    spec: &EvalSpec,
+    err: &heetr_env::EnvError,
+) -> Option<String> {
+    if err.server_kind() != Some("unknown_task") {
+        return None;
+    }
+    let bare = |t: &str| t.trim_end_matches("-v3").to_ascii_lowercase();
+    let want = bare(&spec.task);
+    ["metaworld", "robosuite"]
+        .into_iter()
+        .filter(|s| *s != spec.suite)
+        .find(|other| {
+            probe.tasks(other).is_ok_and(|t| {
+                t.benchmarks
+                    .get("all")
+                    .is_some_and(|all| all.iter().any(|k| bare(k) == want))
+            })
+        })
+        .map(|other| {
+            format!(
+                "`{}` is a {other} task, not a {} one: pass --suite {other}",
+                spec.task, spec.suite
+            )
+        })
+}
+
 /// Mean of the values present, None when there are none.
 fn mean_of(xs: impl Iterator<Item = Option<f64>>) -> Option<f64> {
     let v: Vec<f64> = xs.flatten().collect();
@@ -417,7 +447,9 @@ pub fn evaluate(
         .iter()
         .any(|(_, p)| matches!(p, PolicySpec::Checkpoint(_)));
     let info = probe.make(&make_spec(spec, &cameras)).map_err(|e| {
-        if from_ckpt {
+        if let Some(hint) = other_suite_hint(&mut probe, spec, &e) {
+            EvalError::Input(hint)
+        } else if from_ckpt {
             EvalError::Input(format!(
                 "the checkpoint needs cameras {cameras:?} at {}px, and the env cannot provide them: {e}",
                 spec.resolution
