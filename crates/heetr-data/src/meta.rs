@@ -12,8 +12,9 @@ use crate::error::{DataError, Result};
 /// Version of the episode layout (topics, metadata keys). Bumped on any incompatible change.
 pub const SCHEMA_VERSION: u32 = 1;
 
-/// The three modalities. Video may span several cameras.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// The three modalities. Video may span several cameras. Ordered video, proprio, action (the
+/// order messages list them in).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Modality {
     Video,
@@ -32,6 +33,12 @@ impl Modality {
     }
     pub fn parse(s: &str) -> Option<Modality> {
         Modality::ALL.into_iter().find(|m| m.name() == s)
+    }
+}
+
+impl std::fmt::Display for Modality {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -133,6 +140,18 @@ pub struct Presence {
 }
 
 impl Presence {
+    /// The presence of a set of modalities (e.g. those present in at least one episode).
+    pub fn of(present: impl IntoIterator<Item = Modality>) -> Self {
+        let mut p = Presence::default();
+        for m in present {
+            match m {
+                Modality::Video => p.video = true,
+                Modality::Proprio => p.proprio = true,
+                Modality::Action => p.action = true,
+            }
+        }
+        p
+    }
     pub fn has(&self, m: Modality) -> bool {
         match m {
             Modality::Video => self.video,
@@ -380,5 +399,36 @@ impl EpisodeMeta {
             t0_ns: num(path, "t0_ns", get("t0_ns")?)?,
             has,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presence_of_a_set_and_modally_sufficient() {
+        use Modality::*;
+        let p = Presence::of([Video, Action]);
+        assert_eq!(
+            p,
+            Presence {
+                video: true,
+                proprio: false,
+                action: true
+            }
+        );
+        assert!(p.is_ms() && Presence::of([Proprio, Action]).is_ms());
+        // video only (MD), actions without percepts, nothing: not MS
+        for set in [&[Video][..], &[Action], &[Video, Proprio], &[]] {
+            assert!(!Presence::of(set.iter().copied()).is_ms(), "{set:?}");
+        }
+        // messages list modalities in this order, by these names
+        let mut all = [Action, Video, Proprio];
+        all.sort();
+        assert_eq!(
+            all.iter().map(|m| m.to_string()).collect::<Vec<_>>(),
+            ["video", "proprio", "action"]
+        );
     }
 }

@@ -7,33 +7,13 @@ use std::sync::Arc;
 
 use heetr_core::{LossWeights, ModelConfig, ModelInput};
 use heetr_data::sampler::{dataset_shapes, Batch, DatasetShapes, SamplerConfig, WindowSampler};
-use heetr_data::{Dataset, EpisodeCache};
+pub use heetr_data::Modality;
+use heetr_data::{Dataset, EpisodeCache, Presence};
 
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, DatasetConfig};
 use crate::error::{Result, TrainError};
-
-/// A modality, for the assumption checks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Modality {
-    /// Frames of the model's cameras.
-    Video,
-    /// Proprioceptive state.
-    Proprio,
-    /// Actions.
-    Action,
-}
-
-impl std::fmt::Display for Modality {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Modality::Video => "video",
-            Modality::Proprio => "proprio",
-            Modality::Action => "action",
-        })
-    }
-}
 
 /// One opened dataset.
 pub struct Source {
@@ -391,9 +371,7 @@ fn check_assumptions(sources: &[Source]) -> Result<()> {
     }
     let ms_with_action = sources.iter().any(|s| {
         s.cfg.losses.action.is_some_and(|w| w > 0.0)
-            && s.modalities.contains(&Modality::Action)
-            && (s.modalities.contains(&Modality::Video)
-                || s.modalities.contains(&Modality::Proprio))
+            && Presence::of(s.modalities.iter().copied()).is_ms()
     });
     if !ms_with_action {
         return Err(cfg_err(
