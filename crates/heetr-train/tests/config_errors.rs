@@ -169,7 +169,10 @@ fn shipped_configs_parse_and_pass_the_static_checks() {
             n += 1;
         }
     }
-    assert_eq!(n, 16, "every shipped config is checked (9 metaworld, 3 robosuite, 3 figure2, 1 test)");
+    assert_eq!(
+        n, 16,
+        "every shipped config is checked (9 metaworld, 3 robosuite, 3 figure2, 1 test)"
+    );
 }
 
 #[test]
