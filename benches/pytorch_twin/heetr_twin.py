@@ -293,7 +293,7 @@ def fast_paths(c, bench, b, steps, layout_path):
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     lay = json.load(open(layout_path))
-    w, s, nc, fd = c["window"], c["image"], c["cams"], c["feat"]
+    w, s, nc = c["window"], c["image"], c["cams"]
     assert lay["window"] == w and len(lay["batches"]) >= steps and len(lay["batches"][0]["episode"]) == b
     # Per camera and episode [T, S, S, 3]; the goal image is the episode's last frame.
     eps = [[rng.integers(0, 256, (t, s, s, 3), dtype=np.uint8) for t in lay["lengths"]] for _ in range(nc)]
