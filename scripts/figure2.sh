@@ -13,9 +13,12 @@
 # Budgets:
 #   tiny   1 target task (door-lock), 5 demos, 2 cells (no pretraining, HEETR), tiny model and
 #          10-step runs, 2 eval episodes of at most 40 steps: a smoke test of minutes.
-#   cpu    door-lock and box-close, 10 demos, all three methods, the small encoder, 600 pretraining
-#          and 300 fine-tuning steps at batch 8, 3 seeds, 10 eval episodes of <= 250 steps: 55 min on
-#          the loaded 2-core development machine (collection 9 min, each cell 2-3 min).
+#   cpu    door-lock and box-close, 10 demos, all three methods, 3 seeds, the *-cpu configs (small
+#          GroupNorm encoder, proprio fed): 1,000 pretraining steps of 16 windows, fine-tuning 2,000
+#          steps with the encoder frozen on the embedding cache, training from scratch 400 steps
+#          (its encoder trains: ~30x dearer per step), 10 eval episodes of <= 250 steps; designed
+#          for <= 90 min on 2 cores, collection included (measured: 91 min on a loaded machine,
+#          docs/RESULTS.md; not yet timed on an idle one).
 #   paper  5 target tasks x {5,10,25,50,75} demos x 3 methods x 10 seeds, configs/metaworld/*.toml
 #          (15 epochs pretraining, 10 epochs of 500 batches of 256 windows of length 30 at lr 5e-4
 #          per cell), 50 eval episodes: a cluster job (`--launcher slurm --device cuda -- --gpus 1 ...`
@@ -48,7 +51,7 @@ while [ $# -gt 0 ]; do
     -j|--parallel) PAR=$2; shift 2 ;;
     --plot-only) PLOT_ONLY=1; shift ;;
     --) shift; EXTRA=("$@"); break ;;
-    -h|--help) sed -n 2,28p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,30p "$0"; exit 0 ;;
     *) echo "figure2.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done
