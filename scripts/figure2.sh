@@ -16,9 +16,9 @@
 #   cpu    door-lock and box-close, 10 demos, all three methods, 3 seeds, the *-cpu configs (small
 #          GroupNorm encoder, proprio fed): 1,000 pretraining steps of 16 windows, fine-tuning 2,000
 #          steps with the encoder frozen on the embedding cache, training from scratch 400 steps
-#          (its encoder trains: ~30x dearer per step), 10 eval episodes of <= 250 steps; designed
-#          for <= 90 min on 2 cores, collection included (measured: 91 min on a loaded machine,
-#          docs/RESULTS.md; not yet timed on an idle one).
+#          (its encoder trains: ~30x dearer per step), 10 eval episodes of <= 250 steps, 2 jobs at
+#          a time (-j 2, one rayon thread each: 1.6x the throughput of one 2-thread job); designed
+#          for <= 90 min on 2 cores, collection included (docs/RESULTS.md says what it took).
 #   paper  5 target tasks x {5,10,25,50,75} demos x 3 methods x 10 seeds, configs/metaworld/*.toml
 #          (15 epochs pretraining, 10 epochs of 500 batches of 256 windows of length 30 at lr 5e-4
 #          per cell), 50 eval episodes: a cluster job (`--launcher slurm --device cuda -- --gpus 1 ...`
@@ -32,7 +32,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
-BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR=1 PLOT_ONLY=0 EXTRA=()
+BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR="" PLOT_ONLY=0 EXTRA=()
 TASKS_OPT="" PRE_OPT="" CELL_OPT="" DEVICE=cpu
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -79,7 +79,8 @@ case "$BUDGET" in
   cpu)
     TASKS='"door-lock-v3", "box-close-v3"'; DEMOS='10'; NSEEDS=${SEEDS:-3}
     METHODS='"no-pretraining", "no-video", "heetr"'; PRETRAINS="heetr no-video"
-    SFX=-cpu; PRE_STEPS=""; CELL_STEPS=""; EPISODES=10; MAX_STEPS=250; STEPSET="" ;;
+    SFX=-cpu; PRE_STEPS=""; CELL_STEPS=""; EPISODES=10; MAX_STEPS=250; STEPSET=""
+    [ "$LAUNCHER" = slurm ] || PAR=${PAR:-2} ;;
   paper)
     TASKS='"door-lock-v3", "door-unlock-v3", "hand-insert-v3", "bin-picking-v3", "box-close-v3"'
     DEMOS='5, 10, 25, 50, 75'; NSEEDS=${SEEDS:-10}
@@ -95,6 +96,8 @@ if [ -n "$TASKS_OPT" ]; then
     TASKS="${TASKS:+$TASKS, }\"$t\""
   done
 fi
+PAR=${PAR:-1}
+[[ $PAR =~ ^[1-9][0-9]*$ ]] || { echo "figure2.sh: -j must be a positive integer (got '$PAR')" >&2; exit 2; }
 PRE_STEPS=${PRE_OPT:-$PRE_STEPS}; CELL_STEPS=${CELL_OPT:-$CELL_STEPS}
 STEPSET="\"train.device=$DEVICE\"${STEPSET:+, $STEPSET}"
 SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))

@@ -19,8 +19,8 @@
 #          on the loaded development machine) whose success rates mean nothing.
 #   cpu    Lift, Door, PickPlaceCan (--tasks for others), 20 demos each (agentview only), 3 seeds,
 #          configs/robosuite/bc-cpu.toml (the small GroupNorm encoder, proprio fed, 600 steps of
-#          16 windows), 10 eval episodes of at most 200 steps; designed for <= 60 min on 2 cores
-#          (see docs/RESULTS.md for what has been measured of it).
+#          16 windows), 10 eval episodes of at most 200 steps, 2 cells at a time (-j 2, one rayon
+#          thread each); designed for <= 60 min on 2 cores (docs/RESULTS.md says what it took).
 #   paper  9 tasks x 5 seeds = 45 cells, 75 demos each, configs/robosuite/bc.toml (10 epochs of 500
 #          batches of 256 windows of length 30, 2 cameras, lr 5e-4), 50 eval episodes of at most 700
 #          steps (PLEX's cap), 4 env servers per eval. A GPU-cluster job, one GPU per cell:
@@ -47,7 +47,7 @@ cd "$ROOT"
 
 usage() { echo "robosuite_table.sh: $*" >&2; echo "usage: see scripts/robosuite_table.sh --help" >&2; exit 2; }
 ALL_TASKS="Lift Stack Door PickPlaceCan PickPlaceMilk PickPlaceBread PickPlaceCereal NutAssemblySquare NutAssemblyRound"
-BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR=1 TABLE_ONLY=0 TASKS="" EPISODES="" DEVICE=cpu EXTRA=()
+BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR="" TABLE_ONLY=0 TASKS="" EPISODES="" DEVICE=cpu EXTRA=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--episodes|--device)
@@ -69,7 +69,7 @@ posint() { [[ $2 =~ ^[1-9][0-9]*$ ]] || usage "$1 must be a positive integer (go
 [ -z "$SEEDS" ] || posint --seeds "$SEEDS"
 [ -z "$EPISODES" ] || posint --episodes "$EPISODES"
 EPISODES_OPT=$EPISODES
-[[ $PAR =~ ^[0-9]+$ ]] || usage "-j must be a non-negative integer (got '$PAR')"
+[[ -z $PAR || $PAR =~ ^[0-9]+$ ]] || usage "-j must be a non-negative integer (got '$PAR')"
 TASKLIST=()
 for t in ${TASKS//,/ }; do
   [[ " $ALL_TASKS " == *" $t "* ]] || usage "unknown task '$t' (use: $ALL_TASKS)"
@@ -101,8 +101,10 @@ case "$BUDGET" in
     DEMOS=20; NSEEDS=${SEEDS:-3}; CONFIG=configs/robosuite/bc-cpu.toml; EVAL_WORKERS=2
     EPISODES=${EPISODES:-10}; MAX_STEPS=200; CSET=""
     [ ${#TASKS_GIVEN[@]} -gt 0 ] || TASKLIST=(Lift Door PickPlaceCan)
+    [ "$LAUNCHER" = slurm ] || PAR=${PAR:-2}
     CAMERAS=agentview ;;
 esac
+PAR=${PAR:-1}
 CSET="\"train.device=$DEVICE\"${CSET:+, $CSET}"
 SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))
 TASKS_TOML=$(printf '"%s", ' "${TASKLIST[@]}"); TASKS_TOML=${TASKS_TOML%, }

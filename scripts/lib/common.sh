@@ -28,9 +28,18 @@ check_device() {
 # run_sweep SPEC LAUNCHER PAR FINISH_CMD [EXTRA...]: `heetr sweep run`; with the Slurm launcher it
 # returns after submission, saying to run FINISH_CMD once `heetr sweep status` shows all done,
 # and exits the calling script (nothing has to stay running).
+# Locally, K jobs at a time share this machine's cores: each job's rayon pool gets cores / K
+# threads (RAYON_NUM_THREADS, unless set). On 2 cores two 1-thread trainings make 1.6x the
+# windows/s of one 2-thread training (docs/BENCHMARKS.md, "Jobs side by side").
 run_sweep() {
   local spec=$1 launcher=$2 par=$3 finish=$4
   shift 4
+  if [ "$launcher" = local ] && [ "$par" -gt 1 ] && [ -z "${RAYON_NUM_THREADS:-}" ]; then
+    local cores
+    cores=$(nproc)
+    export RAYON_NUM_THREADS=$(( cores / par > 0 ? cores / par : 1 ))
+    echo "$par jobs at a time on $cores cores: RAYON_NUM_THREADS=$RAYON_NUM_THREADS per job"
+  fi
   step "heetr sweep run ($launcher, $par at a time)"
   "$HEETR" sweep run "$spec" --launcher "$launcher" -j "$par" "$@"
   if [ "$launcher" = slurm ]; then
