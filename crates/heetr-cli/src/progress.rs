@@ -1,20 +1,20 @@
 //! The progress bar of `heetr collect` and `heetr import`, drawn from heetr-collect's reports.
 
-use std::cell::OnceCell;
+use std::sync::OnceLock;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// A bar counting `unit` (episodes, demos), made when the work ahead is known.
 pub struct Bar {
     unit: &'static str,
-    bar: OnceCell<ProgressBar>,
+    bar: OnceLock<ProgressBar>,
 }
 
 impl Bar {
     pub fn new(unit: &'static str) -> Self {
         Bar {
             unit,
-            bar: OnceCell::new(),
+            bar: OnceLock::new(),
         }
     }
 

@@ -55,9 +55,6 @@ pub enum CollectError {
     #[error("the server sent no expert action")]
     NoExpertAction,
 
-    #[error("all collection workers stopped")]
-    WorkersStopped,
-
     /// One rollout failed; the episodes written before it stay valid.
     #[error("collecting {task} episode {attempt} (variation {attempt} of split {split}) into {}; episodes already written stay valid, rerun to resume", .dir.display())]
     Episode {

@@ -15,6 +15,7 @@
 //! the command; failed attempts under `only_successful` leave a marker in `.collect/` so they
 //! are not rolled out again. Import resumes the same way (docs/IMPORT.md).
 
+mod dispatch;
 mod episode;
 mod error;
 mod output;
@@ -29,19 +30,17 @@ mod suite;
 mod summary;
 #[cfg(test)]
 mod tests;
-mod worker;
 
 pub use error::{CollectError, Result};
-pub use plan::Preset;
 pub use robomimic::{import_robomimic, ImportSpec};
 pub use run::{collect, index};
-pub use settings::CollectSpec;
+pub use settings::{parse_modalities, CollectSpec, Preset};
 pub use suite::Suite;
 pub use summary::{DatasetSummary, ImportSummary, Summary, TaskSummary};
 
 /// What a collection or an import reports while it runs (the CLI draws a progress bar). Every
 /// method does nothing by default; `()` reports nowhere.
-pub trait Progress {
+pub trait Progress: Sync {
     /// The work ahead: `total` episodes (or demos) in all, ones already on disk included.
     fn start(&self, _total: u64) {}
     /// `n` more are done: written now, or found on disk by a rerun.

@@ -8,17 +8,8 @@ use heetr_env::{EnvClient, MakeSpec};
 
 use crate::error::{CollectError, Result};
 use crate::output::dataset_name;
-use crate::settings::{CollectSpec, Settings};
+use crate::settings::{CollectSpec, Preset, Settings};
 use crate::suite::Suite;
-
-/// Ready-made sets of datasets.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Preset {
-    /// The paper's three datasets (section 3): `target/` (75 MS demos for each of the 5 ML45
-    /// test tasks), `ms-pretrain/` (pick-out-of-hole, door-open, pick-place-wall, 15 MS each) and
-    /// `md-pretrain/` (video only, 100 for each of the other 42 ML45 train tasks); successes only.
-    Figure2,
-}
 
 /// One dataset to make.
 #[derive(Debug, Clone)]

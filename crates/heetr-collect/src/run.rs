@@ -8,17 +8,17 @@ use heetr_env::{EnvClient, EnvPool, ServerConfig};
 use crate::error::{CollectError, Result};
 use crate::output::ensure_writable;
 use crate::plan::{self, Plan};
-use crate::settings::{parse_modalities, settings, CollectSpec, Settings};
+use crate::settings::{checked_modalities, settings, CollectSpec, Settings};
 use crate::suite::Suite;
 use crate::summary::Summary;
-use crate::{worker, Progress};
+use crate::{dispatch, Progress};
 
 /// Roll the scripted experts out and write the episodes. Every check that needs no server comes
 /// first. A failed rollout stops the run and comes back as [`Summary::error`] (with what was
 /// done); the datasets are then not indexed. Index them with [`index`] otherwise.
 pub fn collect(spec: &CollectSpec, progress: &dyn Progress) -> Result<Summary> {
     plan::check_tasks(spec)?;
-    let modalities = parse_modalities(&spec.modalities)?;
+    let modalities = checked_modalities(&spec.modalities)?;
     let settings = settings(spec)?;
     let (cfg, mut first) = first_server(spec.python.as_deref())?;
     let plans = match spec.suite {
@@ -51,16 +51,9 @@ fn execute(
     }
 
     // The other K-1 servers, started in parallel.
-    let mut clients = vec![first];
-    if workers > 1 {
-        clients.extend(
-            EnvPool::spawn(&cfg, workers - 1)
-                .map_err(CollectError::StartServers)?
-                .into_clients(),
-        );
-    }
+    let pool = EnvPool::grow(&cfg, vec![first], workers).map_err(CollectError::StartServers)?;
     let started = Instant::now();
-    let mut summary = worker::collect(clients, &plans, settings, progress)?;
+    let mut summary = dispatch::collect(pool, &plans, settings, progress)?;
     summary.secs = started.elapsed().as_secs_f64();
     Ok(summary)
 }

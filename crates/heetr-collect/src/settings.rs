@@ -5,8 +5,16 @@ use heetr_env::Split;
 
 use crate::error::{CollectError, Result};
 use crate::output::{ensure_writable, trimmed};
-use crate::plan::Preset;
 use crate::suite::Suite;
+
+/// Ready-made sets of datasets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preset {
+    /// The paper's three datasets (section 3): `target/` (75 MS demos for each of the 5 ML45
+    /// test tasks), `ms-pretrain/` (pick-out-of-hole, door-open, pick-place-wall, 15 MS each) and
+    /// `md-pretrain/` (video only, 100 for each of the other 42 ML45 train tasks); successes only.
+    Figure2,
+}
 
 const METAWORLD_HORIZON: u32 = 500;
 /// Longest robosuite episode `heetr collect robosuite` accepts (the default is PLEX's 700).
@@ -26,8 +34,9 @@ pub struct CollectSpec {
     pub preset: Option<Preset>,
     /// Episodes per task (kept episodes: successes only with `only_successful`).
     pub episodes: u32,
-    /// Recorded modalities, comma separated: video, proprio, action.
-    pub modalities: String,
+    /// Recorded modalities (duplicates are dropped; at least one). The CLI's comma-separated
+    /// `--modalities` goes through [`parse_modalities`].
+    pub modalities: Vec<Modality>,
     /// Gaussian action noise, std = noise x action range, clipped to the action box.
     pub noise: f64,
     pub cameras: Vec<String>,
@@ -63,12 +72,22 @@ pub(crate) struct Settings {
     pub(crate) max_steps: u32,
 }
 
-pub(crate) fn parse_modalities(s: &str) -> Result<Vec<Modality>> {
+/// `--modalities` as the command line writes it: a comma-separated subset of video, proprio,
+/// action.
+pub fn parse_modalities(s: &str) -> Result<Vec<Modality>> {
     let mut out = Vec::new();
     for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-        let m = Modality::parse(part).ok_or_else(|| {
+        out.push(Modality::parse(part).ok_or_else(|| {
             CollectError::Input(format!("unknown modality `{part}` in --modalities; use a comma-separated subset of video, proprio, action"))
-        })?;
+        })?);
+    }
+    checked_modalities(&out)
+}
+
+/// The modalities to record, each once; at least one.
+pub(crate) fn checked_modalities(ms: &[Modality]) -> Result<Vec<Modality>> {
+    let mut out = Vec::new();
+    for &m in ms {
         if !out.contains(&m) {
             out.push(m);
         }

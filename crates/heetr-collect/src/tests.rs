@@ -9,10 +9,10 @@ use heetr_env::Split;
 use crate::episode::{episode_file, expected_info, failed_marker};
 use crate::error::CollectError;
 use crate::output::{dataset_name, remove_stale_temps, trimmed};
-use crate::plan::{check_tasks, Plan, Preset};
+use crate::plan::{check_tasks, Plan};
 use crate::resume::{differing_settings, existing_result, marker_key, write_marker, Known};
 use crate::seed::episode_seed;
-use crate::settings::{settings, CollectSpec, Settings};
+use crate::settings::{settings, CollectSpec, Preset, Settings};
 use crate::suite::Suite;
 
 fn spec(suite: Suite, out: &Path) -> CollectSpec {
@@ -22,7 +22,7 @@ fn spec(suite: Suite, out: &Path) -> CollectSpec {
         benchmark: None,
         preset: None,
         episodes: 2,
-        modalities: "video,proprio,action".into(),
+        modalities: vec![Modality::Video, Modality::Proprio, Modality::Action],
         noise: 0.1,
         cameras: vec![suite.default_camera().into()],
         resolution: 4,

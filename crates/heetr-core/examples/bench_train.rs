@@ -52,7 +52,7 @@ fn main() {
     let cfg = config(model);
     // HEETR_GEMM_CONV=0: burn's own conv2d everywhere (A/B of the GEMM conv path).
     let gemm = std::env::var("HEETR_GEMM_CONV").map_or(true, |v| v != "0");
-    heetr_core::encoder::set_gemm_conv(gemm);
+    heetr_core::kernels::set_gemm_conv(gemm);
     match mode {
         "train" => {
             let b: usize = args.get(2).map_or(8, |s| s.parse().unwrap());

@@ -1,4 +1,4 @@
-//! Profiling probe: burn's conv2d vs the batch-folded GEMM conv (`encoder::conv2d_gemm`) at the
+//! Profiling probe: burn's conv2d vs the batch-folded GEMM conv (`kernels::conv2d_gemm`) at the
 //! ResNet-18 layer shapes, forward + backward, and their max difference.
 //! `cargo run --release -p heetr-core --example conv_probe -- [batch]`
 
@@ -7,7 +7,7 @@ use std::time::Instant;
 use burn::tensor::module::conv2d;
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Distribution, Tensor};
-use heetr_core::encoder::conv2d_gemm;
+use heetr_core::kernels::conv2d_gemm;
 use heetr_core::Device;
 
 fn main() {

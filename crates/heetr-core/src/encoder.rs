@@ -20,6 +20,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
 use crate::config::{EncoderKind, ModelConfig, NormKind};
+use crate::kernels::{conv2d_gemm, gemm_conv_enabled, GEMM_CONV_MAX_PIXELS};
 
 /// BatchNorm, GroupNorm or nothing. Two options instead of an enum keep tensor paths stable.
 #[derive(Module, Debug)]
@@ -70,19 +71,6 @@ impl Norm {
         }
         x
     }
-}
-
-/// Output maps of at most this many pixels use [`conv2d_gemm`] (measured 1.7-1.9x faster there
-/// on burn-flex, fwd+bwd; slower above ~25 pixels; `examples/conv_probe.rs`). The small
-/// encoder's 3x3 image layer (no input gradient) uses it too (1.3-1.45x). Same maths, same
-/// parameters: only the compute path differs.
-pub const GEMM_CONV_MAX_PIXELS: usize = 9;
-
-static GEMM_CONV: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
-
-/// Turns the [`conv2d_gemm`] path on or off process-wide (for A/B benchmarks; on by default).
-pub fn set_gemm_conv(enabled: bool) {
-    GEMM_CONV.store(enabled, std::sync::atomic::Ordering::Relaxed);
 }
 
 /// Conv followed by a norm (conv bias only when there is no norm).
@@ -136,7 +124,7 @@ impl ConvNorm {
     }
 
     fn forward(&self, x: Tensor<4>, train: bool) -> Tensor<4> {
-        let y = if self.gemm && GEMM_CONV.load(std::sync::atomic::Ordering::Relaxed) {
+        let y = if self.gemm && gemm_conv_enabled() {
             let bias = self.conv.bias.as_ref().map(|b| b.val());
             conv2d_gemm(x, self.conv.weight.val(), bias, self.stride, self.pad)
         } else {
@@ -380,91 +368,9 @@ pub fn frames_to_tensor(
     Tensor::from_data(TensorData::new(buf, [n, 3, c, c]), device)
 }
 
-/// Convolution as one batch-folded GEMM: `k*k` strided slices of the padded input form the
-/// im2col matrix `[B*Ho*Wo, C*k*k]`, multiplied once by the `[C*k*k, O]` weight. burn-flex runs
-/// convs per image with the weight re-packed each time, which is slow when Ho*Wo is small (the
-/// deep ResNet layers); this path is differentiable through plain slices and one matmul.
-pub fn conv2d_gemm(
-    x: Tensor<4>,
-    weight: Tensor<4>,
-    bias: Option<Tensor<1>>,
-    stride: usize,
-    pad: usize,
-) -> Tensor<4> {
-    use burn::tensor::ops::PadMode;
-    use burn::tensor::Slice;
-    let [b, c, h, w] = x.dims();
-    let [o, _, k, _] = weight.dims();
-    let ho = (h + 2 * pad - k) / stride + 1;
-    let wo = (w + 2 * pad - k) / stride + 1;
-    let xp = if pad > 0 {
-        x.pad((pad, pad, pad, pad), PadMode::Constant(0.0))
-    } else {
-        x
-    };
-    let y = if k == 1 && stride == 1 {
-        xp.permute([0, 2, 3, 1]).reshape([b * ho * wo, c])
-    } else {
-        let mut cols = Vec::with_capacity(k * k);
-        for dy in 0..k {
-            for dx in 0..k {
-                let sy = Slice::new(
-                    dy as isize,
-                    Some((dy + stride * (ho - 1) + 1) as isize),
-                    stride as isize,
-                );
-                let sx = Slice::new(
-                    dx as isize,
-                    Some((dx + stride * (wo - 1) + 1) as isize),
-                    stride as isize,
-                );
-                cols.push(xp.clone().slice([Slice::full(), Slice::full(), sy, sx]));
-            }
-        }
-        // [B, C, k*k, Ho, Wo] -> [B, Ho, Wo, C, k*k]: row = output pixel, column = (c, ky, kx),
-        // the order of the weight's flattened [C, k, k].
-        Tensor::stack::<5>(cols, 2)
-            .permute([0, 3, 4, 1, 2])
-            .reshape([b * ho * wo, c * k * k])
-    };
-    let mut y = y.matmul(weight.reshape([o, c * k * k]).transpose());
-    if let Some(bias) = bias {
-        y = y + bias.reshape([1, o]);
-    }
-    y.reshape([b, ho, wo, o]).permute([0, 3, 1, 2])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn gemm_conv_equals_burn_conv() {
-        use burn::tensor::module::conv2d;
-        use burn::tensor::ops::ConvOptions;
-        use burn::tensor::Distribution;
-        let dev = Device::flex();
-        for (c, o, hw, k, s, p) in [
-            (3, 4, 7, 3, 1, 1),
-            (4, 5, 6, 3, 2, 1),
-            (4, 6, 5, 1, 2, 0),
-            (2, 3, 9, 7, 2, 3),
-        ] {
-            let x = Tensor::<4>::random([2, c, hw, hw], Distribution::Normal(0.0, 1.0), &dev);
-            let w = Tensor::<4>::random([o, c, k, k], Distribution::Normal(0.0, 1.0), &dev);
-            let bias = Tensor::<1>::random([o], Distribution::Normal(0.0, 1.0), &dev);
-            let a = conv2d(
-                x.clone(),
-                w.clone(),
-                Some(bias.clone()),
-                ConvOptions::new([s, s], [p, p], [1, 1], 1),
-            );
-            let b = conv2d_gemm(x, w, Some(bias), s, p);
-            assert_eq!(a.dims(), b.dims());
-            let d: f32 = (a - b).abs().max().into_scalar();
-            assert!(d < 1e-4, "{d}");
-        }
-    }
 
     #[test]
     fn centre_crop_picks_the_middle_and_scales() {

@@ -4,9 +4,10 @@
 use crate::config::ModelConfig;
 use crate::error::{HeetrError, Result};
 
-/// Per-sample presence of each modality (from the dataset's metadata flags), length B each.
+/// Per-sample presence of each modality in a batch, length B each: the flags of heetr-data's
+/// per-episode `Presence` for each window's episode, as the model takes them.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Presence {
+pub struct BatchPresence {
     /// Video (all cameras and the goal image).
     pub video: Vec<bool>,
     /// Proprioceptive state.
@@ -15,7 +16,7 @@ pub struct Presence {
     pub action: Vec<bool>,
 }
 
-impl Presence {
+impl BatchPresence {
     /// Every modality present for all `batch` samples (an MS batch).
     pub fn all(batch: usize) -> Self {
         Self {
@@ -32,7 +33,7 @@ impl Presence {
 /// - `goal[c]`: camera `c`'s goal image per sample, `[B, S, S, 3]` u8 (S = `image_size`).
 /// - `frames[c]`: camera `c`'s frames, `[B, W, S, S, 3]` u8.
 /// - `proprio`: `[B, W, P]`; `action`: `[B, W, A]` (values at absent or padded entries are ignored).
-/// - `pad_mask`: `[B, W]`, true = a real step. Padding is on the LEFT (the window ends at the
+/// - `valid`: `[B, W]`, true = a real step. Padding is on the LEFT (the window ends at the
 ///   newest step), as PLEX's sampler and the rolling eval window.
 /// - `timesteps`: `[B, W]` absolute episode step, used only by `position = timestep`.
 #[derive(Debug, Clone)]
@@ -50,9 +51,9 @@ pub struct ModelInput {
     /// Action values (also the L_A target).
     pub action: Vec<f32>,
     /// Per-sample modality presence.
-    pub presence: Presence,
+    pub presence: BatchPresence,
     /// Real (true) or padded (false) step.
-    pub pad_mask: Vec<bool>,
+    pub valid: Vec<bool>,
     /// Absolute episode timesteps.
     pub timesteps: Vec<u32>,
 }
@@ -67,8 +68,8 @@ impl ModelInput {
         frames: Vec<Vec<u8>>,
         proprio: Vec<f32>,
         action: Vec<f32>,
-        presence: Presence,
-        pad_mask: Vec<bool>,
+        presence: BatchPresence,
+        valid: Vec<bool>,
         timesteps: Vec<u32>,
     ) -> Result<Self> {
         let input = Self {
@@ -79,7 +80,7 @@ impl ModelInput {
             proprio,
             action,
             presence,
-            pad_mask,
+            valid,
             timesteps,
         };
         input.validate(cfg)?;
@@ -97,8 +98,8 @@ impl ModelInput {
             frames: vec![vec![0; batch * w * s * s * 3]; c],
             proprio: vec![0.0; batch * w * cfg.proprio_dim],
             action: vec![0.0; batch * w * cfg.action_dim],
-            presence: Presence::all(batch),
-            pad_mask: vec![true; batch * w],
+            presence: BatchPresence::all(batch),
+            valid: vec![true; batch * w],
             timesteps: (0..batch * w).map(|i| (i % w) as u32).collect(),
         }
     }
@@ -140,7 +141,7 @@ impl ModelInput {
         for (name, len, want) in [
             ("proprio", self.proprio.len(), b * w * cfg.proprio_dim),
             ("action", self.action.len(), b * w * cfg.action_dim),
-            ("pad_mask", self.pad_mask.len(), b * w),
+            ("valid", self.valid.len(), b * w),
             ("timesteps", self.timesteps.len(), b * w),
             ("presence.video", self.presence.video.len(), b),
             ("presence.proprio", self.presence.proprio.len(), b),

@@ -8,7 +8,7 @@
 //! let dev = Device::flex().autodiff();
 //! let mut model = Heetr::new(&ModelConfig::default(), &dev)?;
 //! let mut opt = Optimizer::new(OptimConfig::default());
-//! let input = ModelInput::new(&cfg, b, goal, frames, proprio, action, presence, pad_mask, ts)?;
+//! let input = ModelInput::new(&cfg, b, goal, frames, proprio, action, presence, valid, ts)?;
 //! let out = model.forward(&input, true)?;
 //! let l = losses(&out, &input, LossWeights { action: 1.0, video: Some((1.0, 1)) }, true);
 //! (model, _) = opt.step(model, l.total);            // AdamW + warm-up + global-norm clip
@@ -40,6 +40,7 @@ pub mod encoder;
 pub mod error;
 pub mod groups;
 pub mod input;
+pub mod kernels;
 pub mod loss;
 pub mod model;
 pub mod policy;
@@ -55,7 +56,7 @@ pub use config::{
 pub use device::{device, DEVICE_NAMES};
 pub use error::{HeetrError, Result};
 pub use groups::Group;
-pub use input::{ModelInput, Presence};
+pub use input::{BatchPresence, ModelInput};
 pub use loss::{losses, LossWeights, Losses};
 pub use model::{Features, Heetr, Outputs, StepData};
 pub use policy::{Policy, PolicyOptions};

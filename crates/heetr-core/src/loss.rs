@@ -58,7 +58,7 @@ fn masked_mse(pred: Tensor<3>, target: Tensor<3>, mask: Vec<f32>) -> (Tensor<1>,
 /// gradient through the target's encoder too (the paper's collapse discussion).
 pub fn losses(out: &Outputs, input: &ModelInput, weights: LossWeights, stop_grad: bool) -> Losses {
     let (b, w) = (input.batch, input.window);
-    let real = &input.pad_mask;
+    let real = &input.valid;
     let am: Vec<f32> = (0..b * w)
         .map(|i| (input.presence.action[i / w] && real[i]) as u8 as f32)
         .collect();

@@ -37,7 +37,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::config::{ActionHead, InputModality, ModelConfig, PositionKind};
 use crate::encoder::{frames_to_tensor, random_offsets, CameraEncoder};
 use crate::error::Result;
-use crate::input::{ModelInput, Presence};
+use crate::input::{BatchPresence, ModelInput};
 use crate::transformer::Gpt;
 
 /// One learnable vector per modality (zero init, as PLEX's `impute_style='trainable'`).
@@ -129,9 +129,9 @@ pub struct StepData<'a> {
     /// [B, W, A].
     pub action: &'a [f32],
     /// Per-sample presence.
-    pub presence: &'a Presence,
+    pub presence: &'a BatchPresence,
     /// [B, W], true = real step.
-    pub pad_mask: &'a [bool],
+    pub valid: &'a [bool],
     /// [B, W].
     pub timesteps: &'a [u32],
 }
@@ -143,7 +143,7 @@ impl<'a> From<&'a ModelInput> for StepData<'a> {
             proprio: &i.proprio,
             action: &i.action,
             presence: &i.presence,
-            pad_mask: &i.pad_mask,
+            valid: &i.valid,
             timesteps: &i.timesteps,
         }
     }
@@ -257,7 +257,7 @@ impl Heetr {
         let mut rows = Vec::new();
         for bi in 0..b {
             for t in 0..w {
-                if input.presence.video[bi] && input.pad_mask[bi * w + t] {
+                if input.presence.video[bi] && input.valid[bi * w + t] {
                     rows.push(bi * w + t);
                 }
             }
@@ -302,9 +302,7 @@ impl Heetr {
         let (nc, fd) = (cfg.cameras.len(), cfg.feature_dim);
         let dev = self.device();
         let keep = |present: &[bool]| -> Tensor<3, Bool> {
-            let v: Vec<bool> = (0..b * w)
-                .map(|i| present[i / w] && d.pad_mask[i])
-                .collect();
+            let v: Vec<bool> = (0..b * w).map(|i| present[i / w] && d.valid[i]).collect();
             Tensor::<3, Bool>::from_data(TensorData::new(v, [b, w, 1]), &dev).expand([b, w, h])
         };
         let fill = |ph: Tensor<1>| ph.reshape([1, 1, h]).expand([b, w, h]);
@@ -372,7 +370,7 @@ impl Heetr {
         let n = 1 + w * s;
         let y = self
             .gpt
-            .forward(x, attention_mask(d.pad_mask, b, w, s, &dev), train);
+            .forward(x, attention_mask(d.valid, b, w, s, &dev), train);
 
         let y = y.narrow(1, 1, w * s).reshape([b, w, s, h]);
         let at_obs = y.clone().narrow(2, nc, 1).reshape([b, w, h]);
@@ -392,18 +390,12 @@ impl Heetr {
 }
 
 /// [B, N, N] true = blocked: key after query (causal), or key a padded step's token.
-fn attention_mask(
-    pad_mask: &[bool],
-    b: usize,
-    w: usize,
-    s: usize,
-    dev: &Device,
-) -> Tensor<3, Bool> {
+fn attention_mask(valid: &[bool], b: usize, w: usize, s: usize, dev: &Device) -> Tensor<3, Bool> {
     let n = 1 + w * s;
     let mut m = vec![false; b * n * n];
     for bi in 0..b {
         let key_real: Vec<bool> = (0..n)
-            .map(|j| j == 0 || pad_mask[bi * w + (j - 1) / s])
+            .map(|j| j == 0 || valid[bi * w + (j - 1) / s])
             .collect();
         let base = bi * n * n;
         for i in 0..n {

@@ -14,7 +14,7 @@ use std::collections::VecDeque;
 use burn::tensor::Tensor;
 
 use crate::error::{HeetrError, Result};
-use crate::input::Presence;
+use crate::input::BatchPresence;
 use crate::model::{Features, Heetr, StepData};
 
 /// What the policy feeds the model.
@@ -183,7 +183,7 @@ impl Policy {
         mask.extend(std::iter::repeat_n(true, n));
         let mut ts = vec![0u32; pad];
         ts.extend(self.timesteps.iter().copied());
-        let presence = Presence {
+        let presence = BatchPresence {
             video: vec![true],
             proprio: vec![self.opts.use_proprio && proprio.is_some()],
             action: vec![self.opts.use_actions],
@@ -193,7 +193,7 @@ impl Policy {
             proprio: &pv,
             action: &av,
             presence: &presence,
-            pad_mask: &mask,
+            valid: &mask,
             timesteps: &ts,
         };
         let out = self.model.forward_features(&feats, d, false);

@@ -75,8 +75,8 @@ fn absent_modalities_and_padded_steps_have_no_effect() {
     base.presence.proprio[0] = false;
     base.presence.action[1] = false;
     base.presence.video[2] = false;
-    base.pad_mask[0] = false; // sample 0, step 0 padded
-    base.pad_mask[1] = false;
+    base.valid[0] = false; // sample 0, step 0 padded
+    base.valid[1] = false;
     let (a0, e0) = run(&m, &base);
     let mut i = base.clone();
     let (w, p, a) = (cfg.window, cfg.proprio_dim, cfg.action_dim);
@@ -166,7 +166,7 @@ fn losses_count_only_present_real_steps() {
     let (b, w, a, e) = (2, cfg.window, cfg.action_dim, cfg.embed_dim());
     let mut i = random_input(&cfg, b, 4);
     i.action.iter_mut().for_each(|x| *x = 1.0);
-    i.pad_mask[0] = false; // sample 0 step 0 padded
+    i.valid[0] = false; // sample 0 step 0 padded
     i.presence.action[1] = false; // sample 1 has no actions
     i.presence.video[1] = false;
     // Garbage where nothing should count.
@@ -233,7 +233,7 @@ fn window_at(
         i.timesteps[pad + u] = src as u32;
     }
     for u in 0..pad {
-        i.pad_mask[u] = false;
+        i.valid[u] = false;
     }
     i
 }

@@ -70,7 +70,7 @@ fn grads_of(m: &Heetr, stop_grad: bool) -> GradientsParams {
     let cfg = m.config().clone();
     let mut i = random_input(&cfg, 3, 12);
     // Use every placeholder: a padded step, an absent proprio/action/video sample.
-    i.pad_mask[0] = false;
+    i.valid[0] = false;
     i.presence.proprio[1] = false;
     i.presence.action[1] = false;
     i.presence.video[2] = false;

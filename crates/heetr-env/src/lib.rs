@@ -39,5 +39,5 @@ pub use client::{
     ServerConfig, Split, SuiteTasks, Timeouts, VariationInfo,
 };
 pub use error::{EnvError, Result};
-pub use pool::EnvPool;
+pub use pool::{Dispatch, EnvPool};
 pub use python::PythonEnv;

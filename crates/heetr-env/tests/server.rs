@@ -200,3 +200,72 @@ fn killed_server_is_reported_not_hung() {
         EnvError::Closed
     ));
 }
+
+/// Jobs 0..6 on 2 servers; job 2 kills its own server first, fails, and is handed out once more
+/// (`done` queues a retry): the pool drops the dead server, starts a new one for that worker's
+/// next job, and every job finishes.
+#[test]
+fn pool_respawns_a_dead_server_and_the_others_go_on() {
+    use heetr_env::{Dispatch, EnvPool};
+    use std::collections::BTreeSet;
+
+    struct Jobs {
+        todo: Vec<u32>,
+        failed: Vec<u32>,
+        ok: BTreeSet<(u32, u32)>,
+    }
+    impl Dispatch<u32, EnvError> for Jobs {
+        type Job = (u32, bool);
+        fn next(&mut self) -> Option<(u32, bool)> {
+            if let Some(j) = self.failed.pop() {
+                return Some((j, true));
+            }
+            self.todo.pop().map(|j| (j, false))
+        }
+        fn done(&mut self, (job, _): (u32, bool), result: Result<u32, EnvError>) {
+            match result {
+                Ok(pid) => assert!(self.ok.insert((job, pid))),
+                Err(e) => {
+                    assert!(matches!(e, EnvError::ServerDied { .. }), "{e}");
+                    self.failed.push(job);
+                }
+            }
+        }
+    }
+
+    let Some(cfg) = real_config() else { return };
+    let pool = EnvPool::spawn(&cfg, 2).unwrap();
+    assert_eq!(pool.len(), 2);
+    let jobs = Jobs {
+        todo: (0..6).rev().collect(),
+        failed: Vec::new(),
+        ok: BTreeSet::new(),
+    };
+    let jobs = pool.run(jobs, |env, made: &mut bool, &(job, retry): &(u32, bool)| {
+        if !*made {
+            env.make(&door_lock(&[], 10))?;
+            *made = true;
+        }
+        env.reset(Split::Train, job as u64, false)?;
+        if job > 2 {
+            // Slower than the kill below, so the killed server's worker has jobs left.
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        if job == 2 && !retry {
+            std::process::Command::new("kill")
+                .args(["-9", &env.pid().to_string()])
+                .status()
+                .unwrap();
+        }
+        env.step(&[0.0; 4], false)?;
+        Ok(env.pid())
+    });
+    let done: Vec<u32> = jobs.ok.iter().map(|&(j, _)| j).collect();
+    assert_eq!(done, (0..6).collect::<Vec<_>>(), "every job finished once");
+    let pids: BTreeSet<u32> = jobs.ok.iter().map(|&(_, p)| p).collect();
+    assert_eq!(
+        pids.len(),
+        3,
+        "two servers and the one started after the kill: {pids:?}"
+    );
+}

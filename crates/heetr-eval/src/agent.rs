@@ -28,9 +28,7 @@ impl Agent for ExpertAgent {
         Ok(())
     }
     fn act(&mut self, obs: &Observation) -> Result<Vec<f64>> {
-        obs.expert_action
-            .clone()
-            .ok_or_else(|| EvalError::Env("the env server sent no expert action".into()))
+        obs.expert_action.clone().ok_or(EvalError::NoExpertAction)
     }
     fn wants_expert(&self) -> bool {
         true
@@ -66,9 +64,7 @@ impl Agent for PolicyAgent {
         let goal =
             goal.ok_or_else(|| EvalError::Input("a learned policy needs a goal image".into()))?;
         let refs: Vec<&[u8]> = goal.iter().map(|g| g.as_slice()).collect();
-        self.policy
-            .reset(&refs)
-            .map_err(|e| EvalError::Model(e.to_string()))
+        self.policy.reset(&refs).map_err(EvalError::Model)
     }
     fn act(&mut self, obs: &Observation) -> Result<Vec<f64>> {
         let frames: Vec<&[u8]> = obs.images.iter().map(|i| i.data.as_slice()).collect();
@@ -76,7 +72,7 @@ impl Agent for PolicyAgent {
         let a = self
             .policy
             .act(&frames, self.feed_proprio.then_some(proprio.as_slice()))
-            .map_err(|e| EvalError::Model(e.to_string()))?;
+            .map_err(EvalError::Model)?;
         Ok(a.iter()
             .zip(self.low.iter().zip(&self.high))
             .map(|(&x, (&lo, &hi))| (x as f64).clamp(lo, hi))
@@ -120,6 +116,8 @@ pub fn resolve_checkpoint(path: &Path, best: bool) -> Result<CheckpointRef> {
 }
 
 pub fn load_model(ckpt: &CheckpointRef, device: &Device) -> Result<Heetr> {
-    Heetr::load(&ckpt.dir, device)
-        .map_err(|e| EvalError::Model(format!("{}: {e}", ckpt.dir.display())))
+    Heetr::load(&ckpt.dir, device).map_err(|error| EvalError::Load {
+        dir: ckpt.dir.clone(),
+        error,
+    })
 }

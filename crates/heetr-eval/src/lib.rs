@@ -9,7 +9,9 @@
 //! consecutive steps (PLEX: 5).
 
 pub mod agent;
+mod episode;
 mod error;
+mod report;
 pub mod run;
 pub mod stats;
 pub mod video;

@@ -1,20 +1,17 @@
 //! The evaluation loop: episodes spread over K env servers, each episode on a fixed evaluation
 //! variation, with a goal image from the chosen protocol, scored by a held-success rule.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
-use heetr_env::{EnvClient, EnvInfo, MakeSpec, Observation, ServerConfig, Split};
-use rand::{Rng, SeedableRng};
-use serde::Serialize;
+use heetr_env::{Dispatch, EnvClient, EnvInfo, EnvPool, ServerConfig, Split};
 
-use crate::agent::{
-    load_model, resolve_checkpoint, Agent, CheckpointRef, ExpertAgent, PolicyAgent,
-};
+use crate::agent::{resolve_checkpoint, CheckpointRef};
+use crate::episode::{make_spec, DemoGoals, Episodes, Job, Lane};
 use crate::error::{EvalError, Result};
-use crate::stats::{mean_std, wilson95, MeanStd};
-use crate::video::VideoRecorder;
+use crate::report::{group_result, report, Slot};
+pub use crate::report::{EpisodeResult, EvalReport, GroupResult};
 
 /// Where an episode's goal image comes from.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,7 +25,7 @@ pub enum GoalMode {
 }
 
 impl GoalMode {
-    fn name(&self) -> &'static str {
+    pub(crate) fn name(&self) -> &'static str {
         match self {
             GoalMode::Expert => "expert",
             GoalMode::Demo { .. } => "demo",
@@ -69,81 +66,6 @@ pub struct EvalSpec {
     pub out: PathBuf,
     /// Seeds the demo-goal choice.
     pub seed: u64,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct EpisodeResult {
-    pub index: usize,
-    pub variation: u64,
-    pub success: bool,
-    pub length: u32,
-    pub first_success: Option<u32>,
-    /// What the env server reports about the start (Meta-World: `benchmark_seed`, `rand_vec`),
-    /// the same details `heetr collect` records in each episode's `extra`: with `--split train`
-    /// they match the demo collected from that variation.
-    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
-    pub start: BTreeMap<String, String>,
-    /// The expert never succeeded from this start, so its last frame was the goal.
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    pub goal_from_failed_expert: bool,
-    /// The policy's action MSE along the expert's trajectory from this start (expert goals only).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub expert_state_action_mse: Option<f64>,
-    /// The same for a policy that always acts 0: the yardstick for the MSE above.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zero_action_mse: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub video: Option<String>,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct GroupResult {
-    pub name: String,
-    pub policy: String,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub checkpoint: Option<String>,
-    /// `final`, or `best-of-N` when the best checkpoint was asked for.
-    pub checkpoint_label: String,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub config_hash: Option<String>,
-    pub episodes_run: usize,
-    pub successes: usize,
-    pub success_rate: f64,
-    pub wilson95: (f64, f64),
-    /// Mean over episodes of [`EpisodeResult::expert_state_action_mse`].
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub expert_state_action_mse: Option<f64>,
-    /// Mean over episodes of [`EpisodeResult::zero_action_mse`].
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub zero_action_mse: Option<f64>,
-    pub episodes: Vec<EpisodeResult>,
-    /// Episodes that could not be run (a dead env server, a model error), with the reason.
-    pub errors: Vec<String>,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct EvalReport {
-    pub suite: String,
-    pub task: String,
-    pub goal: String,
-    pub success_hold: u32,
-    pub max_steps: u32,
-    pub episodes_per_group: usize,
-    /// `train` or `test`: the variation split the starts came from.
-    pub split: String,
-    pub variations: String,
-    pub versions: BTreeMap<String, String>,
-    pub groups: Vec<GroupResult>,
-    /// Mean and sample std of the groups' success rates (over training seeds).
-    pub over_groups: MeanStd,
-    /// The same over the groups' expert-state action MSE (expert goals only).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub over_groups_action_mse: Option<MeanStd>,
-}
-
-struct Job {
-    group: usize,
-    index: usize,
 }
 
 /// What a worker reports as episodes finish, for the progress bar.
@@ -200,18 +122,6 @@ fn check_fits(ckpt: &CheckpointRef, env: &EnvInfo, spec: &EvalSpec) -> Result<()
     }
 }
 
-fn make_spec(spec: &EvalSpec, cameras: &[String]) -> MakeSpec {
-    MakeSpec {
-        suite: spec.suite.clone(),
-        task: spec.task.clone(),
-        cameras: cameras.to_vec(),
-        height: spec.resolution,
-        width: spec.resolution,
-        max_steps: spec.max_steps,
-        options: Default::default(),
-    }
-}
-
 /// Demo goals: the first-success frame of each successful training demo of the task.
 fn demo_goals(
     dataset: &std::path::Path,
@@ -256,111 +166,6 @@ fn demo_goals(
     Ok(goals)
 }
 
-/// What one rollout did: success, length, first success step, the last observation and the
-/// start's details.
-type Rollout = (
-    bool,
-    u32,
-    Option<u32>,
-    Observation,
-    BTreeMap<String, String>,
-);
-
-/// Runs one episode of `agent` from variation `variation` until success has held
-/// `success_hold` steps or the step cap.
-#[allow(clippy::too_many_arguments)]
-fn rollout(
-    env: &mut EnvClient,
-    agent: &mut dyn Agent,
-    variation: u64,
-    goal: Option<&[Vec<u8>]>,
-    spec: &EvalSpec,
-    mut video: Option<&mut VideoRecorder>,
-) -> Result<Rollout> {
-    let env_err = |e: heetr_env::EnvError| EvalError::Env(e.to_string());
-    agent.reset(goal)?;
-    let mut obs = env
-        .reset(spec.split, variation, agent.wants_expert())
-        .map_err(env_err)?;
-    let start = obs
-        .variation
-        .as_ref()
-        .map(|v| v.details.clone())
-        .unwrap_or_default();
-    let (mut held, mut first) = (0u32, None);
-    loop {
-        if let (Some(v), Some(img)) = (video.as_deref_mut(), obs.images.first()) {
-            v.push(&img.data);
-        }
-        if obs.success {
-            held += 1;
-            first.get_or_insert(obs.t);
-            if held >= spec.success_hold {
-                return Ok((true, obs.t, first, obs, start));
-            }
-        } else {
-            held = 0;
-        }
-        if obs.truncated || obs.t >= spec.max_steps {
-            return Ok((false, obs.t, first, obs, start));
-        }
-        let a = agent.act(&obs)?;
-        obs = env.step(&a, agent.wants_expert()).map_err(env_err)?;
-    }
-}
-
-/// The observations the expert acted on, each with its action.
-type Trajectory = Vec<(Observation, Vec<f64>)>;
-
-/// The expert's first-success frame from `variation` (or its last frame, flagged), and its
-/// trajectory to it.
-fn expert_goal(
-    env: &mut EnvClient,
-    variation: u64,
-    spec: &EvalSpec,
-) -> Result<(Vec<Vec<u8>>, bool, Trajectory)> {
-    let env_err = |e: heetr_env::EnvError| EvalError::Env(e.to_string());
-    let mut obs = env.reset(spec.split, variation, true).map_err(env_err)?;
-    let mut trajectory = Vec::new();
-    loop {
-        if obs.success || obs.truncated || obs.t >= spec.max_steps {
-            let frames = obs.images.iter().map(|i| i.data.clone()).collect();
-            return Ok((frames, !obs.success, trajectory));
-        }
-        let a = obs
-            .expert_action
-            .clone()
-            .ok_or_else(|| EvalError::Env("no expert action".into()))?;
-        let next = env.step(&a, true).map_err(env_err)?;
-        trajectory.push((std::mem::replace(&mut obs, next), a));
-    }
-}
-
-/// Mean squared error between the policy's actions and the expert's along the expert's own
-/// trajectory to the goal (both clamped to the action bounds): how well the policy imitates on
-/// held-out starts, a graded signal where success rates are all 0 or all 1. Also returns the
-/// MSE of always acting 0 (the expert actions' mean square) as the yardstick.
-fn expert_state_action_mse(
-    agent: &mut dyn Agent,
-    goal: &[Vec<u8>],
-    trajectory: &Trajectory,
-    low: &[f64],
-    high: &[f64],
-) -> Result<Option<(f64, f64)>> {
-    agent.reset(Some(goal))?;
-    let (mut sum, mut zero, mut n) = (0.0, 0.0, 0usize);
-    for (obs, expert) in trajectory {
-        let a = agent.act(obs)?;
-        for (i, (&p, &e)) in a.iter().zip(expert).enumerate() {
-            let e = e.clamp(low[i], high[i]);
-            sum += (p - e) * (p - e);
-            zero += e * e;
-            n += 1;
-        }
-    }
-    Ok((n > 0).then(|| (sum / n as f64, zero / n as f64)))
-}
-
 /// When the server does not know `spec.task` but another suite has a task of that name (`Stack`
 /// with the default `--suite metaworld`), the message that says which `--suite` to pass.
 fn other_suite_hint(
@@ -391,12 +196,6 @@ fn other_suite_hint(
         })
 }
 
-/// Mean of the values present, None when there are none.
-fn mean_of(xs: impl Iterator<Item = Option<f64>>) -> Option<f64> {
-    let v: Vec<f64> = xs.flatten().collect();
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
-}
-
 /// Evaluates every group on `spec.episodes` episodes. Episodes that fail (a dead server) are
 /// reported per group; everything that finished is still in the report.
 pub fn evaluate(
@@ -415,7 +214,38 @@ pub fn evaluate(
         path: spec.out.display().to_string(),
         source: e,
     })?;
-    // Cameras: the checkpoints' (all must agree), else the expert's video cameras.
+    let cameras = cameras_of(spec, groups)?;
+    let (probe, info) = probe(spec, groups, server, &cameras)?;
+    let demo = demo_goals_for(spec, groups, &info, &cameras)?;
+    let workers = spec.workers.clamp(1, spec.episodes * groups.len());
+    let pool = EnvPool::grow(server, vec![probe], workers)?;
+    let episodes = Episodes {
+        spec,
+        groups,
+        info: &info,
+        cameras: &cameras,
+        demo,
+        device: &device,
+    };
+    let queue = pool.run(
+        Queue::new(spec, groups, progress),
+        |env, lane: &mut Lane, job| episodes.run(env, lane, job),
+    );
+    let results = groups
+        .iter()
+        .zip(queue.results)
+        .map(|((name, policy), slots)| group_result(name, policy, slots))
+        .collect();
+    let all_expert = groups.iter().all(|(_, p)| matches!(p, PolicySpec::Expert));
+    let report = report(spec, &info, all_expert, results);
+    let json = serde_json::to_vec_pretty(&report).expect("report serializes");
+    heetr_data::write_atomic(&spec.out.join("results.json"), &json)?;
+    Ok(report)
+}
+
+/// The cameras to render: the checkpoints' (all must agree), else the expert's video cameras
+/// (none when nothing needs images).
+fn cameras_of(spec: &EvalSpec, groups: &[(String, PolicySpec)]) -> Result<Vec<String>> {
     let mut cameras: Option<Vec<String>> = None;
     for (_, p) in groups {
         if let PolicySpec::Checkpoint(c) = p {
@@ -432,21 +262,26 @@ pub fn evaluate(
             }
         }
     }
-    let needs_images = cameras.is_some() || spec.videos > 0;
-    let cameras = cameras.unwrap_or_else(|| {
-        if needs_images {
-            spec.cameras.clone()
-        } else {
-            Vec::new()
-        }
-    });
+    Ok(match cameras {
+        Some(c) => c,
+        None if spec.videos > 0 => spec.cameras.clone(),
+        None => Vec::new(),
+    })
+}
 
-    // Probe the env once: unknown tasks and misfit checkpoints fail before any worker starts.
-    let mut probe = EnvClient::spawn(server).map_err(|e| EvalError::Env(e.to_string()))?;
+/// Makes the env once on a first server: unknown tasks and misfit checkpoints fail before any
+/// worker starts. The server becomes the pool's first.
+fn probe(
+    spec: &EvalSpec,
+    groups: &[(String, PolicySpec)],
+    server: &ServerConfig,
+    cameras: &[String],
+) -> Result<(EnvClient, EnvInfo)> {
+    let mut probe = EnvClient::spawn(server)?;
     let from_ckpt = groups
         .iter()
         .any(|(_, p)| matches!(p, PolicySpec::Checkpoint(_)));
-    let info = probe.make(&make_spec(spec, &cameras)).map_err(|e| {
+    let info = probe.make(&make_spec(spec, cameras)).map_err(|e| {
         if let Some(hint) = other_suite_hint(&mut probe, spec, &e) {
             EvalError::Input(hint)
         } else if from_ckpt {
@@ -455,7 +290,7 @@ pub fn evaluate(
                 spec.resolution
             ))
         } else {
-            EvalError::Env(e.to_string())
+            EvalError::Env(e)
         }
     })?;
     for (_, p) in groups {
@@ -463,259 +298,75 @@ pub fn evaluate(
             check_fits(c, &info, spec)?;
         }
     }
-    let demo = match &spec.goal {
-        GoalMode::Demo { dataset }
-            if groups
-                .iter()
-                .any(|(_, p)| matches!(p, PolicySpec::Checkpoint(_))) =>
-        {
-            Some(Arc::new(demo_goals(dataset, &info.task, &cameras)?))
-        }
-        _ => None,
-    };
-    let mut clients = vec![probe];
-    let workers = spec.workers.clamp(1, spec.episodes * groups.len());
+    Ok((probe, info))
+}
 
-    let jobs: VecDeque<Job> = (0..groups.len())
-        .flat_map(|g| (0..spec.episodes).map(move |index| Job { group: g, index }))
-        .collect();
-    let queue = Mutex::new(jobs);
-    type Slot = Option<std::result::Result<EpisodeResult, String>>;
-    let results: Mutex<Vec<Vec<Slot>>> = Mutex::new(vec![vec![None; spec.episodes]; groups.len()]);
-    for _ in 1..workers {
-        clients.push(EnvClient::spawn(server).map_err(|e| EvalError::Env(e.to_string()))?);
+/// With `--goal demo` and a checkpoint to evaluate, the demos' goal frames.
+fn demo_goals_for(
+    spec: &EvalSpec,
+    groups: &[(String, PolicySpec)],
+    info: &EnvInfo,
+    cameras: &[String],
+) -> Result<Option<DemoGoals>> {
+    let any_ckpt = groups
+        .iter()
+        .any(|(_, p)| matches!(p, PolicySpec::Checkpoint(_)));
+    match &spec.goal {
+        GoalMode::Demo { dataset } if any_ckpt => {
+            Ok(Some(Arc::new(demo_goals(dataset, &info.task, cameras)?)))
+        }
+        _ => Ok(None),
+    }
+}
+
+/// Every (group, episode) in order; results land in their slots as they finish.
+struct Queue<'a> {
+    jobs: VecDeque<Job>,
+    results: Vec<Vec<Slot>>,
+    groups: &'a [(String, PolicySpec)],
+    first_variation: u64,
+    progress: &'a dyn Progress,
+}
+
+impl<'a> Queue<'a> {
+    fn new(
+        spec: &EvalSpec,
+        groups: &'a [(String, PolicySpec)],
+        progress: &'a dyn Progress,
+    ) -> Self {
+        Queue {
+            jobs: (0..groups.len())
+                .flat_map(|g| (0..spec.episodes).map(move |index| Job { group: g, index }))
+                .collect(),
+            results: vec![vec![None; spec.episodes]; groups.len()],
+            groups,
+            first_variation: spec.first_variation,
+            progress,
+        }
+    }
+}
+
+impl Dispatch<EpisodeResult, EvalError> for Queue<'_> {
+    type Job = Job;
+
+    fn next(&mut self) -> Option<Job> {
+        self.jobs.pop_front()
     }
 
-    std::thread::scope(|s| {
-        for client in clients.drain(..) {
-            let (queue, results, info, cameras, demo, device) =
-                (&queue, &results, &info, &cameras, demo.clone(), &device);
-            s.spawn(move || {
-                let mut env = Some(client);
-                let mut made = false;
-                let mut models: BTreeMap<usize, heetr_core::Heetr> = BTreeMap::new();
-                loop {
-                    let Some(job) = queue.lock().expect("queue").pop_front() else {
-                        break;
-                    };
-                    let (name, policy) = &groups[job.group];
-                    let r = (|| -> Result<EpisodeResult> {
-                        if env.is_none() {
-                            env = Some(
-                                EnvClient::spawn(server)
-                                    .map_err(|e| EvalError::Env(e.to_string()))?,
-                            );
-                            made = false;
-                        }
-                        let e = env.as_mut().expect("env");
-                        if !made {
-                            e.make(&make_spec(spec, cameras))
-                                .map_err(|e| EvalError::Env(e.to_string()))?;
-                            made = true;
-                        }
-                        let variation = spec.first_variation + job.index as u64;
-                        let mut video =
-                            (job.index < spec.videos && !cameras.is_empty()).then(|| {
-                                VideoRecorder::new(
-                                    spec.resolution as usize,
-                                    spec.resolution as usize,
-                                    None,
-                                )
-                            });
-                        let mut action_mse = None;
-                        let (mut agent, goal, failed_goal): (
-                            Box<dyn Agent>,
-                            Option<Vec<Vec<u8>>>,
-                            bool,
-                        ) = match policy {
-                            PolicySpec::Expert => (Box::new(ExpertAgent), None, false),
-                            PolicySpec::Checkpoint(c) => {
-                                if let std::collections::btree_map::Entry::Vacant(v) =
-                                    models.entry(job.group)
-                                {
-                                    v.insert(load_model(c, device)?);
-                                }
-                                let model = &models[&job.group];
-                                let agent = PolicyAgent::new(
-                                    model,
-                                    c.config.proprio_dim > 0,
-                                    info.action_low.clone(),
-                                    info.action_high.clone(),
-                                );
-                                let (goal, failed) = match &demo {
-                                    Some(d) => {
-                                        let mut rng =
-                                            rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed);
-                                        rng.set_stream(job.index as u64);
-                                        (d[rng.gen_range(0..d.len())].clone(), false)
-                                    }
-                                    None => {
-                                        let (goal, failed, trajectory) =
-                                            expert_goal(e, variation, spec)?;
-                                        let mut probe = PolicyAgent::new(
-                                            model,
-                                            c.config.proprio_dim > 0,
-                                            info.action_low.clone(),
-                                            info.action_high.clone(),
-                                        );
-                                        action_mse = expert_state_action_mse(
-                                            &mut probe,
-                                            &goal,
-                                            &trajectory,
-                                            &info.action_low,
-                                            &info.action_high,
-                                        )?;
-                                        (goal, failed)
-                                    }
-                                };
-                                (Box::new(agent), Some(goal), failed)
-                            }
-                        };
-                        if let (Some(v), Some(g)) =
-                            (video.as_mut(), goal.as_ref().and_then(|g| g.first()))
-                        {
-                            v.set_goal(g);
-                        }
-                        let (success, length, first, last, start) = rollout(
-                            e,
-                            agent.as_mut(),
-                            variation,
-                            goal.as_deref(),
-                            spec,
-                            video.as_mut(),
-                        )?;
-                        let mut video_path = None;
-                        if let Some(mut v) = video {
-                            if goal.is_none() {
-                                // The expert has no goal input: show its own final frame beside.
-                                if let Some(img) = last.images.first() {
-                                    v.set_goal(&img.data);
-                                }
-                            }
-                            let file =
-                                format!("{}-ep{:03}.gif", heetr_data::file_safe(name), job.index);
-                            v.write_gif(&spec.out.join(&file), info.control_hz.min(30.0))?;
-                            video_path = Some(file);
-                        }
-                        Ok(EpisodeResult {
-                            index: job.index,
-                            variation,
-                            success,
-                            length,
-                            first_success: first,
-                            start,
-                            goal_from_failed_expert: failed_goal,
-                            expert_state_action_mse: action_mse.map(|m| m.0),
-                            zero_action_mse: action_mse.map(|m| m.1),
-                            video: video_path,
-                        })
-                    })();
-                    let slot = match r {
-                        Ok(ep) => {
-                            progress.episode_done(name, &ep);
-                            Ok(ep)
-                        }
-                        Err(err) => {
-                            if matches!(err, EvalError::Env(_)) {
-                                // The server may be dead: drop it; the next job starts a new one.
-                                env = None;
-                            }
-                            Err(format!(
-                                "episode {} (variation {}): {err}",
-                                job.index,
-                                spec.first_variation + job.index as u64
-                            ))
-                        }
-                    };
-                    results.lock().expect("results")[job.group][job.index] = Some(slot);
-                }
-                if let Some(e) = env {
-                    let _ = e.close();
-                }
-            });
-        }
-    });
-
-    let results = results.into_inner().expect("results");
-    let mut out_groups = Vec::new();
-    for ((name, policy), slots) in groups.iter().zip(results) {
-        let mut episodes = Vec::new();
-        let mut errors = Vec::new();
-        for s in slots.into_iter().flatten() {
-            match s {
-                Ok(e) => episodes.push(e),
-                Err(m) => errors.push(m),
+    fn done(&mut self, job: Job, result: Result<EpisodeResult>) {
+        let slot = match result {
+            Ok(ep) => {
+                self.progress.episode_done(&self.groups[job.group].0, &ep);
+                Ok(ep)
             }
-        }
-        let successes = episodes.iter().filter(|e| e.success).count();
-        let n = episodes.len();
-        let (ckpt, label, hash, pol) = match policy {
-            PolicySpec::Expert => (None, "n/a".to_string(), None, "expert".to_string()),
-            PolicySpec::Checkpoint(c) => (
-                Some(c.dir.display().to_string()),
-                c.label.clone(),
-                Some(c.config_hash.clone()),
-                "checkpoint".to_string(),
-            ),
+            Err(err) => Err(format!(
+                "episode {} (variation {}): {err}",
+                job.index,
+                self.first_variation + job.index as u64,
+            )),
         };
-        out_groups.push(GroupResult {
-            name: name.clone(),
-            policy: pol,
-            checkpoint: ckpt,
-            checkpoint_label: label,
-            config_hash: hash,
-            episodes_run: n,
-            successes,
-            success_rate: if n > 0 {
-                successes as f64 / n as f64
-            } else {
-                f64::NAN
-            },
-            wilson95: wilson95(successes, n),
-            expert_state_action_mse: mean_of(episodes.iter().map(|e| e.expert_state_action_mse)),
-            zero_action_mse: mean_of(episodes.iter().map(|e| e.zero_action_mse)),
-            episodes,
-            errors,
-        });
+        self.results[job.group][job.index] = Some(slot);
     }
-    let rates: Vec<f64> = out_groups
-        .iter()
-        .filter(|g| g.episodes_run > 0)
-        .map(|g| g.success_rate)
-        .collect();
-    let mses: Vec<f64> = out_groups
-        .iter()
-        .filter_map(|g| g.expert_state_action_mse)
-        .collect();
-    let over_groups_action_mse = (!mses.is_empty()).then(|| mean_std(&mses));
-    let mut versions = info.versions.clone();
-    versions.insert("heetr".into(), env!("CARGO_PKG_VERSION").into());
-    let report = EvalReport {
-        suite: info.suite.clone(),
-        task: info.task.clone(),
-        goal: if groups.iter().all(|(_, p)| matches!(p, PolicySpec::Expert)) {
-            "none (expert)".into()
-        } else {
-            spec.goal.name().into()
-        },
-        success_hold: spec.success_hold,
-        max_steps: spec.max_steps,
-        episodes_per_group: spec.episodes,
-        split: spec.split.as_str().into(),
-        variations: format!(
-            "{} split, variations {}..{}",
-            spec.split.as_str(),
-            spec.first_variation,
-            spec.first_variation + spec.episodes as u64
-        ),
-        versions,
-        groups: out_groups,
-        over_groups_action_mse,
-        over_groups: mean_std(&rates),
-    };
-    let json = serde_json::to_vec_pretty(&report).expect("report serializes");
-    heetr_data::write_atomic(&spec.out.join("results.json"), &json)?;
-    Ok(report)
 }
 
 /// Resolves `--checkpoint` values into groups named after their run directories.

@@ -15,6 +15,8 @@ pub enum SweepError {
     NoSuchJob(String),
     #[error("{0}")]
     Launch(String),
+    #[error(transparent)]
+    Data(#[from] heetr_data::DataError),
 }
 
 impl SweepError {

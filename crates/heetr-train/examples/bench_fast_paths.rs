@@ -21,7 +21,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use heetr_core::{losses, Device, Group, Heetr, LossWeights, ModelConfig, ModelInput, Optimizer};
-use heetr_core::{OptimConfig, Presence, StepData};
+use heetr_core::{OptimConfig, StepData};
 use heetr_data::sampler::{Batch, GoalSource, SamplerConfig, WindowSampler};
 use heetr_data::{Dataset, EpisodeCache};
 use heetr_train::encode::{encode_distinct, CacheSource, EmbeddingCache, FrameIds, Plan};
@@ -30,16 +30,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn input_of(cfg: &ModelConfig, b: Batch) -> ModelInput {
-    let presence = Presence {
-        video: b.present.iter().map(|p| p.video).collect(),
-        proprio: b.present.iter().map(|p| p.proprio).collect(),
-        action: b.present.iter().map(|p| p.action).collect(),
-    };
-    let n = b.batch_size;
-    ModelInput::new(
-        cfg, n, b.goals, b.frames, b.proprio, b.action, presence, b.valid, b.timestep,
-    )
-    .expect("batch matches the model")
+    heetr_train::data::batch_input(b, cfg).expect("batch matches the model")
 }
 
 /// Windows of the untimed warm-up step.

@@ -199,16 +199,19 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     fn default() -> Self {
+        // The optimizer's defaults have one home, heetr-core's `OptimConfig`; the file keeps
+        // them flat under [train] (so `train.lr=...` works) and `optim()` maps them back.
+        let o = OptimConfig::default();
         Self {
             steps: 3750,
             batch_size: 256,
-            lr: 5e-4,
-            warmup_steps: 200,
-            weight_decay: 1e-5,
-            grad_clip: 0.25,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
+            lr: o.lr,
+            warmup_steps: o.warmup_steps,
+            weight_decay: o.weight_decay,
+            grad_clip: o.clip_norm.unwrap_or(0.0),
+            beta1: o.beta1,
+            beta2: o.beta2,
+            eps: o.eps,
             seed: 0,
             stop_grad: true,
             log_every: 50,
@@ -485,6 +488,16 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn optimizer_defaults_are_heetr_cores() {
+        assert_eq!(TrainConfig::default().optim(), OptimConfig::default());
+        let off = TrainConfig {
+            grad_clip: 0.0,
+            ..TrainConfig::default()
+        };
+        assert_eq!(off.optim().clip_norm, None);
+    }
 
     const MIN: &str = r#"
 [[datasets]]

@@ -93,7 +93,7 @@ impl Plan {
         let frame_row = (0..b * w)
             .map(|r| {
                 let bi = r / w;
-                (input.presence.video[bi] && input.pad_mask[r])
+                (input.presence.video[bi] && input.valid[r])
                     .then(|| row_of(Key::Frame(ids.episode[bi], ids.step[r]), Ok(r)))
             })
             .collect();
@@ -308,7 +308,7 @@ impl EmbeddingCache {
         let mut frames = vec![0f32; b * w * e];
         for r in 0..b * w {
             let bi = r / w;
-            if input.presence.video[bi] && input.pad_mask[r] {
+            if input.presence.video[bi] && input.valid[r] {
                 let ep = &d.frames[ids.episode[bi] as usize];
                 let steps = ep.len() / (d.variants * e);
                 let at = (pick() * steps + ids.step[r] as usize) * e;
@@ -490,7 +490,7 @@ mod tests {
     use super::*;
     use heetr_core::burn::module::{Module, ModuleVisitor, Param, ParamId};
     use heetr_core::burn::optim::GradientsParams;
-    use heetr_core::{losses, EncoderKind, Group, LossWeights, NormKind, Presence, StepData};
+    use heetr_core::{losses, EncoderKind, Group, LossWeights, NormKind, StepData};
     use heetr_data::sampler::{GoalSource, SamplerConfig};
     use heetr_data::EpisodeCache;
 
@@ -541,16 +541,7 @@ mod tests {
     }
 
     fn input_of(cfg: &heetr_core::ModelConfig, b: Batch) -> ModelInput {
-        let presence = Presence {
-            video: b.present.iter().map(|p| p.video).collect(),
-            proprio: b.present.iter().map(|p| p.proprio).collect(),
-            action: b.present.iter().map(|p| p.action).collect(),
-        };
-        let n = b.batch_size;
-        ModelInput::new(
-            cfg, n, b.goals, b.frames, b.proprio, b.action, presence, b.valid, b.timestep,
-        )
-        .unwrap()
+        crate::data::batch_input(b, cfg).unwrap()
     }
 
     struct Collect<'a> {

@@ -22,6 +22,7 @@
 //! # Ok::<(), heetr_train::TrainError>(())
 //! ```
 
+pub mod check;
 pub mod config;
 pub mod data;
 pub mod encode;

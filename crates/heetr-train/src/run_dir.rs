@@ -227,23 +227,11 @@ impl RunDir {
         Ok(())
     }
 
-    /// Resumable step checkpoints on disk (with the trainer state), oldest first.
+    /// The step checkpoints on disk, oldest first, complete by heetr-core's one rule
+    /// ([`heetr_core::checkpoint::step_checkpoints`]: config and weights; the trainer writes each
+    /// atomically, its state included): the same list eval and `--init` choose from.
     pub fn step_checkpoints(&self) -> Vec<(u64, PathBuf)> {
-        let mut v: Vec<(u64, PathBuf)> = std::fs::read_dir(self.checkpoints())
-            .into_iter()
-            .flatten()
-            .flatten()
-            .filter_map(|e| {
-                let n = e.file_name().to_string_lossy().to_string();
-                let s = n
-                    .strip_prefix(heetr_core::checkpoint::STEP_PREFIX)?
-                    .parse()
-                    .ok()?;
-                e.path().join(STATE).is_file().then(|| (s, e.path()))
-            })
-            .collect();
-        v.sort();
-        v
+        heetr_core::checkpoint::step_checkpoints(&self.root)
     }
 
     /// The newest complete checkpoint.
@@ -353,6 +341,27 @@ mod tests {
 
     fn per(v: Value) -> Map<String, Value> {
         v.as_object().unwrap().clone()
+    }
+
+    /// Resume (`last_checkpoint`) and eval (`choose(.., Pick::Last)`) take the same checkpoint:
+    /// the newest with config and weights, whatever else a step directory holds.
+    #[test]
+    fn resume_and_eval_agree_on_the_last_checkpoint() {
+        use heetr_core::checkpoint::{choose, Pick, CONFIG_FILE, WEIGHTS_FILE};
+        let tmp = tempfile::tempdir().unwrap();
+        let run = RunDir::new(tmp.path());
+        let full: &[&str] = &[CONFIG_FILE, WEIGHTS_FILE, STATE];
+        for (step, files) in [(10, full), (20, &[STATE][..]), (30, &[CONFIG_FILE][..])] {
+            let d = run.step_dir(step);
+            std::fs::create_dir_all(&d).unwrap();
+            for f in files {
+                std::fs::write(d.join(f), b"{}").unwrap();
+            }
+        }
+        let (step, dir) = run.last_checkpoint().unwrap();
+        assert_eq!(step, 10);
+        assert_eq!(choose(tmp.path(), Pick::Last).unwrap().dir, dir);
+        assert_eq!(run.step_checkpoints().len(), 1);
     }
 
     #[test]

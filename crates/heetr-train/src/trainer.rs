@@ -14,7 +14,7 @@ use heetr_core::{losses, Device, Heetr, ModelConfig, Optimizer, StepData};
 use heetr_data::sampler::{Loader, WindowSampler};
 use serde_json::{json, Map, Value};
 
-use crate::config::Config;
+use crate::config::{Config, TrainConfig};
 use crate::data::{self, Source};
 use crate::encode::{CacheSource, EmbeddingCache, FrameIds, Images};
 use crate::error::{Result, TrainError};
@@ -327,284 +327,443 @@ impl Run {
         } = self;
         let t = cfg.train.clone();
         let dev = heetr_core::device(&t.device)?.autodiff();
-        let (frozen, thawed) = cfg.freeze.plan(&model_cfg.cameras);
-        let freeze = |mut m: Heetr| -> Result<Heetr> {
-            for g in &frozen {
-                m = m.set_trainable(g, false)?;
-            }
-            for g in &thawed {
-                m = m.set_trainable(g, true)?;
-            }
-            Ok(m)
-        };
-
-        // Model, optimizer, trainer state.
-        let mut opt = Optimizer::new(t.optim());
-        let mut state = TrainState {
-            step: 0,
-            best: None,
-            best_metric: None,
-            collapse: CollapseMonitor::default(),
-        };
-        let mut model = match &resume_from {
-            Some((step, ck)) => {
-                state = RunDir::read_state(ck)?;
-                if state.step != *step {
-                    return Err(TrainError::RunDir {
-                        path: ck.clone(),
-                        msg: format!(
-                            "state says step {} but the directory says {step}",
-                            state.step
-                        ),
-                    });
-                }
-                // heetr-core restores the parameter ids the AdamW moments are keyed by.
-                let m = Heetr::load(ck, &dev)?;
-                opt = Optimizer::load(ck)?;
-                if opt.steps() as u64 != *step {
-                    return Err(TrainError::RunDir {
-                        path: ck.clone(),
-                        msg: format!(
-                            "optimizer state is at step {}, the checkpoint at {step}",
-                            opt.steps()
-                        ),
-                    });
-                }
-                dir.truncate_metrics(*step)?;
-                obs.message(&format!("resuming after step {step} from {}", ck.display()));
-                m
-            }
-            None => {
-                dev.seed(t.seed);
-                match &cfg.init {
-                    Some(init) => {
-                        let m = Heetr::load(init, &dev)?;
-                        obs.message(&format!("initialised from {}", init.display()));
-                        m
-                    }
-                    None => Heetr::new(&model_cfg, &dev)?,
-                }
-            }
-        };
-        model = freeze(model)?;
+        let (mut model, mut opt, mut state) =
+            start_model(&cfg, &model_cfg, &dir, resume_from.as_ref(), &dev, obs)?;
         let start = state.step;
-
-        // Data: one sampler and loader per dataset, each starting at its next batch index.
-        let probs: Vec<f64> = sources.iter().map(|s| s.cfg.probability).collect();
-        let mixture = Mixture::new(t.seed, &probs);
-        let mut served = mixture.counts_before(start);
-        let total_eps: usize = sources.iter().map(|s| s.dataset.len()).sum();
-        let mut train_samplers = Vec::new();
-        let mut val_samplers = Vec::new();
-        for s in &sources {
-            let share = t.cache_bytes as f64 * s.dataset.len() as f64 / total_eps.max(1) as f64;
-            let (tr, va) = data::samplers(s, &cfg, &model_cfg, share as u64)?;
-            train_samplers.push(tr);
-            val_samplers.push(va);
-        }
-        let mut loaders: Vec<Option<Loader>> = sources
-            .iter()
-            .enumerate()
-            .map(|(i, s)| {
-                (s.cfg.probability > 0.0).then(|| {
-                    Loader::new(
-                        train_samplers[i].clone(),
-                        served[i],
-                        t.loader_threads,
-                        t.prefetch,
-                    )
-                })
-            })
-            .collect();
-        let images = choose_images(&cfg, &model, &sources, &train_samplers, &val_samplers, obs)?;
-        let health_frames = if t.health_every > 0 {
+        let mut feed = Feed::open(&cfg, &model_cfg, &sources, start)?;
+        let images = choose_images(&cfg, &model, &sources, &feed.train, &feed.val, obs)?;
+        let health = if t.health_every > 0 {
             health_frames(&sources, &model_cfg, t.seed, t.health_windows)?
         } else {
             None
         };
-
-        let metrics_path = dir.path(run_dir::METRICS);
-        let mut metrics = std::io::BufWriter::new(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&metrics_path)
-                .map_err(TrainError::io(&metrics_path))?,
-        );
-        let mut write = |v: Value| -> Result<()> {
-            writeln!(metrics, "{v}")
-                .and_then(|_| metrics.flush())
-                .map_err(TrainError::io(&metrics_path))
-        };
+        let mut log = MetricsLog::open(dir.path(run_dir::METRICS))?;
 
         let total = t.steps as u64;
         obs.start(total, start);
         let mut last_ckpt = resume_from.as_ref().map(|r| r.1.clone());
         let (mut data_s, mut model_s) = (0.0f64, 0.0f64);
         for step in start..total {
-            let d = mixture.draw(step);
+            let d = feed.mixture.draw(step);
             let src = &sources[d];
-            let t0 = Instant::now();
-            let loader = loaders[d].as_mut().expect("drawn datasets have p_D > 0");
-            let batch = loader.next_batch()?;
-            served[d] += 1;
-            let ids = FrameIds::of(&batch);
-            let input = data::to_input(src, batch, &model_cfg)?;
-            let t1 = Instant::now();
-            model.seed_crops(crop_seed(t.seed, step));
-            dev.seed(dropout_seed(t.seed, step));
-            let feats = images.train_features(&model, d, &input, &ids, crop_seed(t.seed, step));
-            let out = model.forward_features(&feats, StepData::from(&input), true);
-            let l = losses(&out, &input, src.weights, t.stop_grad);
-            let mut named = Map::new();
-            let mut bad = Vec::new();
-            let mut note = |k: &str, v: f64| {
-                if !v.is_finite() {
-                    bad.push(format!("{k} = {v}"));
-                }
-                named.insert(format!("{}/{k}", src.name), json!(v));
-            };
-            if src.cfg.losses.action.is_some() {
-                note("action", l.action.clone().into_scalar::<f32>() as f64);
-            }
-            if let Some(v) = &l.video {
-                note("video", v.clone().into_scalar::<f32>() as f64);
-            }
-            let total_loss = l.total.clone().into_scalar::<f32>() as f64;
-            if !total_loss.is_finite() && bad.is_empty() {
-                bad.push(format!("total = {total_loss}"));
-            }
-            if !bad.is_empty() {
-                return Err(non_finite(step + 1, &src.name, &bad, last_ckpt.as_deref()));
-            }
-            let (m, stats) = opt.step(model, l.total);
+            let (m, rec) = train_step(
+                model,
+                &mut opt,
+                &mut feed,
+                (d, src),
+                &images,
+                &model_cfg,
+                (&t, &dev),
+                step,
+                last_ckpt.as_deref(),
+            )?;
             model = m;
-            if !stats.applied {
-                return Err(non_finite(
-                    step + 1,
-                    &src.name,
-                    &[format!("gradient norm = {}", stats.grad_norm)],
-                    last_ckpt.as_deref(),
-                ));
-            }
-            let t2 = Instant::now();
-            let (ds, ms) = ((t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64());
-            data_s += ds;
-            model_s += ms;
+            data_s += rec.data_s;
+            model_s += rec.model_s;
             let done = step + 1;
-            let wps = t.batch_size as f64 / (ds + ms).max(1e-9);
-            write(json!({
-                "kind": "train",
-                "step": done,
-                "dataset": src.name,
-                "losses": named,
-                "total": total_loss,
-                "lr": stats.lr,
-                "grad_norm": stats.grad_norm,
-                "windows_per_s": wps,
-                "data_s": ds,
-                "model_s": ms,
-            }))?;
+            log.train(done, &src.name, &rec, t.batch_size)?;
             obs.step(&Progress {
                 step: done,
                 total,
                 dataset: src.name.clone(),
-                loss: total_loss,
-                windows_per_s: wps,
+                loss: rec.total,
+                windows_per_s: rec.windows_per_s(t.batch_size),
             });
             if done % t.log_every as u64 == 0 {
-                tracing::info!(step = done, dataset = %src.name, loss = total_loss, lr = stats.lr, grad_norm = stats.grad_norm, "train");
+                tracing::info!(step = done, dataset = %src.name, loss = rec.total, lr = rec.stats.lr, grad_norm = rec.stats.grad_norm, "train");
             }
             let last = done == total;
-
-            let mut improved = false;
-            if t.validate_every > 0 && (done % t.validate_every as u64 == 0 || last) {
-                let (per, val_total) = validate(
+            let improved = if t.validate_every > 0 && (done % t.validate_every as u64 == 0 || last)
+            {
+                validate_step(
                     &model,
                     &sources,
-                    &val_samplers,
+                    &feed,
                     &images,
                     &model_cfg,
-                    t.validation_batches,
-                )?;
-                write(json!({"kind": "val", "step": done, "losses": per, "total": val_total}))?;
-                let (score, metric) =
-                    t.best_metric
-                        .score(&per, &data::action_datasets(&sources), val_total);
-                let same = state.best_metric == Some(metric);
-                if score.is_finite() && (!same || state.best.is_none_or(|(b, _)| score < b)) {
-                    state.best = Some((score, done));
-                    state.best_metric = Some(metric);
-                    improved = true;
-                }
-            }
-            if let Some(frames) = &health_frames {
+                    &mut log,
+                    &mut state,
+                    (done, &t),
+                )?
+            } else {
+                false
+            };
+            if let Some(frames) = &health {
                 if done % t.health_every as u64 == 0 || last {
-                    let (rank, n) = rank_of(&model, frames, &model_cfg);
-                    write(
-                        json!({"kind": "health", "step": done, "effective_rank": rank, "frames": n}),
-                    )?;
-                    if let Some(best) = state.collapse.observe(rank, t.health_drop) {
-                        let msg = format!(
-                            "warning: possible representation collapse at step {done}: image-embedding effective rank {rank:.2} fell below {:.0}% of its best {best:.2}",
-                            t.health_drop * 100.0
-                        );
-                        tracing::warn!("{msg}");
-                        obs.message(&msg);
-                    }
+                    let at = (done, t.health_drop);
+                    health_step(&model, frames, &model_cfg, &mut log, &mut state, at, obs)?;
                 }
             }
-            if done % t.checkpoint_every as u64 == 0 || last {
-                state.step = done;
-                let dest = dir.step_dir(done);
-                dir.write_checkpoint(&dest, |tmp| save_checkpoint(tmp, &model, &opt, &state))?;
-                dir.prune(t.keep_last)?;
-                last_ckpt = Some(dest);
-            }
-            if improved {
-                state.step = done;
-                let best_dir = dir.best_dir();
-                dir.write_checkpoint(&best_dir, |tmp| save_checkpoint(tmp, &model, &opt, &state))?;
-            }
-            if !last && obs.should_stop() {
-                let dest = dir.step_dir(done);
-                if last_ckpt.as_deref() != Some(dest.as_path()) {
-                    state.step = done;
-                    dir.write_checkpoint(&dest, |tmp| save_checkpoint(tmp, &model, &opt, &state))?;
-                }
-                return Err(TrainError::Interrupted {
-                    step: done,
-                    checkpoint: dest,
-                });
-            }
+            let at = (done, last, improved);
+            checkpoint_step(&dir, &model, &opt, &mut state, &t, at, &mut last_ckpt, obs)?;
         }
-        drop(loaders.drain(..));
-        let steps_run = total - start;
-        let plot = crate::plot::plot_metrics(&metrics_path, &dir.path(run_dir::PLOT));
+        feed.loaders.clear(); // stops the loader threads
+        let plot = crate::plot::plot_metrics(&log.path, &dir.path(run_dir::PLOT));
         if let Err(e) = plot {
             obs.message(&format!("could not draw the loss curve: {e}"));
         }
-        let spent = data_s + model_s;
         let last_checkpoint = last_ckpt.unwrap_or_else(|| dir.step_dir(total));
+        let served = sources.iter().map(|s| s.name.clone()).zip(feed.served);
         Ok(Summary {
             run_dir: dir.root.clone(),
             steps: total,
-            steps_run,
+            steps_run: total - start,
             last_checkpoint,
             best: state.best.map(|(v, _)| (dir.best_dir(), v)),
-            windows_per_s: if spent > 0.0 {
-                (steps_run as f64 * t.batch_size as f64) / spent
+            windows_per_s: throughput(total - start, t.batch_size, data_s + model_s),
+            data_share: if data_s + model_s > 0.0 {
+                data_s / (data_s + model_s)
             } else {
                 0.0
             },
-            data_share: if spent > 0.0 { data_s / spent } else { 0.0 },
-            draws: sources
-                .iter()
-                .zip(&served)
-                .map(|(s, &n)| (s.name.clone(), n))
-                .collect(),
+            draws: served.collect(),
         })
     }
+}
+
+/// Windows per second over `steps` steps that took `secs`.
+fn throughput(steps: u64, batch_size: usize, secs: f64) -> f64 {
+    if secs > 0.0 {
+        steps as f64 * batch_size as f64 / secs
+    } else {
+        0.0
+    }
+}
+
+/// After step `done`: the step checkpoint when due (older ones pruned), `best` when the score
+/// improved, and on a stop request a checkpoint where the run is, then
+/// [`TrainError::Interrupted`].
+#[allow(clippy::too_many_arguments)]
+fn checkpoint_step(
+    dir: &RunDir,
+    model: &Heetr,
+    opt: &Optimizer,
+    state: &mut TrainState,
+    t: &TrainConfig,
+    (done, last, improved): (u64, bool, bool),
+    last_ckpt: &mut Option<PathBuf>,
+    obs: &mut dyn Observer,
+) -> Result<()> {
+    if done % t.checkpoint_every as u64 == 0 || last {
+        state.step = done;
+        let dest = dir.step_dir(done);
+        dir.write_checkpoint(&dest, |tmp| save_checkpoint(tmp, model, opt, state))?;
+        dir.prune(t.keep_last)?;
+        *last_ckpt = Some(dest);
+    }
+    if improved {
+        state.step = done;
+        dir.write_checkpoint(&dir.best_dir(), |tmp| {
+            save_checkpoint(tmp, model, opt, state)
+        })?;
+    }
+    if !last && obs.should_stop() {
+        let dest = dir.step_dir(done);
+        if last_ckpt.as_deref() != Some(dest.as_path()) {
+            state.step = done;
+            dir.write_checkpoint(&dest, |tmp| save_checkpoint(tmp, model, opt, state))?;
+        }
+        return Err(TrainError::Interrupted {
+            step: done,
+            checkpoint: dest,
+        });
+    }
+    Ok(())
+}
+
+/// The model, optimizer and trainer state to start from: a resumed checkpoint (state, weights
+/// and AdamW moments, checked against each other), `init`'s weights, or a fresh model; then the
+/// freeze plan applied.
+fn start_model(
+    cfg: &Config,
+    model_cfg: &ModelConfig,
+    dir: &RunDir,
+    resume_from: Option<&(u64, PathBuf)>,
+    dev: &Device,
+    obs: &mut dyn Observer,
+) -> Result<(Heetr, Optimizer, TrainState)> {
+    let t = &cfg.train;
+    let mut opt = Optimizer::new(t.optim());
+    let mut state = TrainState {
+        step: 0,
+        best: None,
+        best_metric: None,
+        collapse: CollapseMonitor::default(),
+    };
+    let model = match resume_from {
+        Some((step, ck)) => {
+            state = RunDir::read_state(ck)?;
+            if state.step != *step {
+                return Err(TrainError::RunDir {
+                    path: ck.clone(),
+                    msg: format!(
+                        "state says step {} but the directory says {step}",
+                        state.step
+                    ),
+                });
+            }
+            // heetr-core restores the parameter ids the AdamW moments are keyed by.
+            let m = Heetr::load(ck, dev)?;
+            opt = Optimizer::load(ck)?;
+            if opt.steps() as u64 != *step {
+                return Err(TrainError::RunDir {
+                    path: ck.clone(),
+                    msg: format!(
+                        "optimizer state is at step {}, the checkpoint at {step}",
+                        opt.steps()
+                    ),
+                });
+            }
+            dir.truncate_metrics(*step)?;
+            obs.message(&format!("resuming after step {step} from {}", ck.display()));
+            m
+        }
+        None => {
+            dev.seed(t.seed);
+            match &cfg.init {
+                Some(init) => {
+                    let m = Heetr::load(init, dev)?;
+                    obs.message(&format!("initialised from {}", init.display()));
+                    m
+                }
+                None => Heetr::new(model_cfg, dev)?,
+            }
+        }
+    };
+    let (frozen, thawed) = cfg.freeze.plan(&model_cfg.cameras);
+    let mut model = model;
+    for g in &frozen {
+        model = model.set_trainable(g, false)?;
+    }
+    for g in &thawed {
+        model = model.set_trainable(g, true)?;
+    }
+    Ok((model, opt, state))
+}
+
+/// Where batches come from: the p_D mixture, one train and one validation sampler per dataset,
+/// and a loader per dataset drawn from, each at its next batch index.
+struct Feed {
+    mixture: Mixture,
+    /// Batches each dataset has served, this run's resumed steps included.
+    served: Vec<u64>,
+    train: Vec<Arc<WindowSampler>>,
+    val: Vec<Arc<WindowSampler>>,
+    loaders: Vec<Option<Loader>>,
+}
+
+impl Feed {
+    fn open(cfg: &Config, model_cfg: &ModelConfig, sources: &[Source], start: u64) -> Result<Self> {
+        let t = &cfg.train;
+        let probs: Vec<f64> = sources.iter().map(|s| s.cfg.probability).collect();
+        let mixture = Mixture::new(t.seed, &probs);
+        let served = mixture.counts_before(start);
+        let total_eps: usize = sources.iter().map(|s| s.dataset.len()).sum();
+        let (mut train, mut val) = (Vec::new(), Vec::new());
+        for s in sources {
+            let share = t.cache_bytes as f64 * s.dataset.len() as f64 / total_eps.max(1) as f64;
+            let (tr, va) = data::samplers(s, cfg, model_cfg, share as u64)?;
+            train.push(tr);
+            val.push(va);
+        }
+        let loaders = sources
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                (s.cfg.probability > 0.0)
+                    .then(|| Loader::new(train[i].clone(), served[i], t.loader_threads, t.prefetch))
+            })
+            .collect();
+        Ok(Feed {
+            mixture,
+            served,
+            train,
+            val,
+            loaders,
+        })
+    }
+}
+
+/// `metrics.jsonl`, appended one flushed line per record.
+struct MetricsLog {
+    path: PathBuf,
+    file: std::io::BufWriter<std::fs::File>,
+}
+
+impl MetricsLog {
+    fn open(path: PathBuf) -> Result<Self> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(TrainError::io(&path))?;
+        Ok(MetricsLog {
+            path,
+            file: std::io::BufWriter::new(file),
+        })
+    }
+
+    fn write(&mut self, v: Value) -> Result<()> {
+        writeln!(self.file, "{v}")
+            .and_then(|_| self.file.flush())
+            .map_err(TrainError::io(&self.path))
+    }
+
+    fn train(&mut self, step: u64, dataset: &str, r: &StepRecord, batch_size: usize) -> Result<()> {
+        self.write(json!({
+            "kind": "train",
+            "step": step,
+            "dataset": dataset,
+            "losses": r.losses,
+            "total": r.total,
+            "lr": r.stats.lr,
+            "grad_norm": r.stats.grad_norm,
+            "windows_per_s": r.windows_per_s(batch_size),
+            "data_s": r.data_s,
+            "model_s": r.model_s,
+        }))
+    }
+}
+
+/// What one training step did.
+struct StepRecord {
+    /// `<dataset>/<loss>` -> value.
+    losses: Map<String, Value>,
+    total: f64,
+    stats: heetr_core::StepStats,
+    /// Waiting for the batch.
+    data_s: f64,
+    /// Forward, backward and the update.
+    model_s: f64,
+}
+
+impl StepRecord {
+    fn windows_per_s(&self, batch_size: usize) -> f64 {
+        batch_size as f64 / (self.data_s + self.model_s).max(1e-9)
+    }
+}
+
+/// One step on dataset `d`'s next batch: its losses, then one AdamW update. A non-finite loss or
+/// gradient stops the run, naming the last good checkpoint.
+#[allow(clippy::too_many_arguments)]
+fn train_step(
+    model: Heetr,
+    opt: &mut Optimizer,
+    feed: &mut Feed,
+    (d, src): (usize, &Source),
+    images: &Images,
+    model_cfg: &ModelConfig,
+    (t, dev): (&TrainConfig, &Device),
+    step: u64,
+    last_ckpt: Option<&Path>,
+) -> Result<(Heetr, StepRecord)> {
+    let t0 = Instant::now();
+    let loader = feed.loaders[d]
+        .as_mut()
+        .expect("drawn datasets have p_D > 0");
+    let batch = loader.next_batch()?;
+    feed.served[d] += 1;
+    let ids = FrameIds::of(&batch);
+    let input = data::to_input(src, batch, model_cfg)?;
+    let t1 = Instant::now();
+    model.seed_crops(crop_seed(t.seed, step));
+    dev.seed(dropout_seed(t.seed, step));
+    let feats = images.train_features(&model, d, &input, &ids, crop_seed(t.seed, step));
+    let out = model.forward_features(&feats, StepData::from(&input), true);
+    let l = losses(&out, &input, src.weights, t.stop_grad);
+    let mut named = Map::new();
+    let mut bad = Vec::new();
+    let mut note = |k: &str, v: f64| {
+        if !v.is_finite() {
+            bad.push(format!("{k} = {v}"));
+        }
+        named.insert(format!("{}/{k}", src.name), json!(v));
+    };
+    if src.cfg.losses.action.is_some() {
+        note("action", l.action.clone().into_scalar::<f32>() as f64);
+    }
+    if let Some(v) = &l.video {
+        note("video", v.clone().into_scalar::<f32>() as f64);
+    }
+    let total = l.total.clone().into_scalar::<f32>() as f64;
+    if !total.is_finite() && bad.is_empty() {
+        bad.push(format!("total = {total}"));
+    }
+    if !bad.is_empty() {
+        return Err(non_finite(step + 1, &src.name, &bad, last_ckpt));
+    }
+    let (model, stats) = opt.step(model, l.total);
+    if !stats.applied {
+        let bad = [format!("gradient norm = {}", stats.grad_norm)];
+        return Err(non_finite(step + 1, &src.name, &bad, last_ckpt));
+    }
+    let t2 = Instant::now();
+    let record = StepRecord {
+        losses: named,
+        total,
+        stats,
+        data_s: (t1 - t0).as_secs_f64(),
+        model_s: (t2 - t1).as_secs_f64(),
+    };
+    Ok((model, record))
+}
+
+/// Validates, logs it, and says whether the score is the best yet by `train.best_metric` (a
+/// change of metric, e.g. after a resume with another setting, starts the ranking afresh).
+#[allow(clippy::too_many_arguments)]
+fn validate_step(
+    model: &Heetr,
+    sources: &[Source],
+    feed: &Feed,
+    images: &Images,
+    model_cfg: &ModelConfig,
+    log: &mut MetricsLog,
+    state: &mut TrainState,
+    (done, t): (u64, &TrainConfig),
+) -> Result<bool> {
+    let (per, val_total) = validate(
+        model,
+        sources,
+        &feed.val,
+        images,
+        model_cfg,
+        t.validation_batches,
+    )?;
+    log.write(json!({"kind": "val", "step": done, "losses": per, "total": val_total}))?;
+    let (score, metric) = t
+        .best_metric
+        .score(&per, &data::action_datasets(sources), val_total);
+    let same = state.best_metric == Some(metric);
+    if score.is_finite() && (!same || state.best.is_none_or(|(b, _)| score < b)) {
+        state.best = Some((score, done));
+        state.best_metric = Some(metric);
+        return Ok(true);
+    }
+    Ok(false)
+}
+
+/// The image embeddings' effective rank on the fixed frames, logged; a fall below
+/// `health_drop` of its best is a collapse warning.
+fn health_step(
+    model: &Heetr,
+    frames: &HealthFrames,
+    model_cfg: &ModelConfig,
+    log: &mut MetricsLog,
+    state: &mut TrainState,
+    (done, drop): (u64, f64),
+    obs: &mut dyn Observer,
+) -> Result<()> {
+    let (rank, n) = rank_of(model, frames, model_cfg);
+    log.write(json!({"kind": "health", "step": done, "effective_rank": rank, "frames": n}))?;
+    if let Some(best) = state.collapse.observe(rank, drop) {
+        let msg = format!(
+            "warning: possible representation collapse at step {done}: image-embedding effective rank {rank:.2} fell below {:.0}% of its best {best:.2}",
+            drop * 100.0
+        );
+        tracing::warn!("{msg}");
+        obs.message(&msg);
+    }
+    Ok(())
 }
 
 /// The run's image path ([`Images`]); builds the embedding cache when the encoder is frozen

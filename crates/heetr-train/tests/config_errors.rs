@@ -157,7 +157,7 @@ fn shipped_configs_parse_and_pass_the_static_checks() {
             let c = heetr_train::config::load(&p, &[])
                 .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
             let model = c.model.clone().unwrap_or_default();
-            heetr_train::data::check_static(&c, &model)
+            heetr_train::check::check_static(&c, &model)
                 .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
             for d in &c.datasets {
                 assert!(

@@ -233,7 +233,7 @@ fn test_configs_parse_and_pass_the_static_checks() {
         model
             .validate()
             .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-        heetr_train::data::check_static(&c, &model)
+        heetr_train::check::check_static(&c, &model)
             .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         n += 1;
     }

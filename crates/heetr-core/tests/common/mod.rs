@@ -1,7 +1,7 @@
 //! Shared tiny fixtures: shapes small enough that every test runs in seconds in the dev profile.
 #![allow(dead_code)]
 
-use heetr_core::{EncoderKind, ModelConfig, ModelInput, NormKind, Presence};
+use heetr_core::{BatchPresence, EncoderKind, ModelConfig, ModelInput, NormKind};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -46,7 +46,7 @@ pub fn random_input(cfg: &ModelConfig, batch: usize, seed: u64) -> ModelInput {
         frames,
         proprio,
         action,
-        Presence::all(batch),
+        BatchPresence::all(batch),
         vec![true; batch * w],
         (0..batch * w).map(|i| (i % w) as u32 + 7).collect(),
     )
