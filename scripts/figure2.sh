@@ -17,7 +17,7 @@
 #          GroupNorm encoder, proprio fed): 1,000 pretraining steps of 16 windows, fine-tuning 2,000
 #          steps with the encoder frozen on the embedding cache, training from scratch 400 steps
 #          (its encoder trains: ~30x dearer per step), 10 eval episodes of <= 250 steps, 2 jobs at
-#          a time (-j 2, one rayon thread each: 1.6x the throughput of one 2-thread job); designed
+#          a time (-j 2, one rayon thread each: 1.5-1.7x the throughput of one 2-thread job); designed
 #          for <= 90 min on 2 cores, collection included (docs/RESULTS.md says what it took).
 #   paper  5 target tasks x {5,10,25,50,75} demos x 3 methods x 10 seeds, configs/metaworld/*.toml
 #          (15 epochs pretraining, 10 epochs of 500 batches of 256 windows of length 30 at lr 5e-4

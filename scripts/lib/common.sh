@@ -29,7 +29,7 @@ check_device() {
 # returns after submission, saying to run FINISH_CMD once `heetr sweep status` shows all done,
 # and exits the calling script (nothing has to stay running).
 # Locally, K jobs at a time share this machine's cores: each job's rayon pool gets cores / K
-# threads (RAYON_NUM_THREADS, unless set). On 2 cores two 1-thread trainings make 1.6x the
+# threads (RAYON_NUM_THREADS, unless set). On 2 cores two 1-thread trainings make 1.5-1.7x the
 # windows/s of one 2-thread training (docs/BENCHMARKS.md, "Jobs side by side").
 run_sweep() {
   local spec=$1 launcher=$2 par=$3 finish=$4
