@@ -8,7 +8,7 @@ use std::sync::Arc;
 use heetr_env::{Dispatch, EnvClient, EnvInfo, EnvPool, ServerConfig, Split};
 
 use crate::agent::{resolve_checkpoint, CheckpointRef};
-use crate::episode::{make_spec, DemoGoals, Episodes, Job, Lane};
+use crate::episode::{make_spec, Episodes, Job, Lane};
 use crate::error::{EvalError, Result};
 use crate::report::{group_result, report, Slot};
 pub use crate::report::{EpisodeResult, EvalReport, GroupResult};
@@ -214,9 +214,17 @@ pub fn evaluate(
         path: spec.out.display().to_string(),
         source: e,
     })?;
+    let any_ckpt = groups
+        .iter()
+        .any(|(_, p)| matches!(p, PolicySpec::Checkpoint(_)));
     let cameras = cameras_of(spec, groups)?;
-    let (probe, info) = probe(spec, groups, server, &cameras)?;
-    let demo = demo_goals_for(spec, groups, &info, &cameras)?;
+    let (probe, info) = probe(spec, groups, server, &cameras, any_ckpt)?;
+    let demo = match &spec.goal {
+        GoalMode::Demo { dataset } if any_ckpt => {
+            Some(Arc::new(demo_goals(dataset, &info.task, &cameras)?))
+        }
+        _ => None,
+    };
     let workers = spec.workers.clamp(1, spec.episodes * groups.len());
     let pool = EnvPool::grow(server, vec![probe], workers)?;
     let episodes = Episodes {
@@ -236,8 +244,7 @@ pub fn evaluate(
         .zip(queue.results)
         .map(|((name, policy), slots)| group_result(name, policy, slots))
         .collect();
-    let all_expert = groups.iter().all(|(_, p)| matches!(p, PolicySpec::Expert));
-    let report = report(spec, &info, all_expert, results);
+    let report = report(spec, &info, !any_ckpt, results);
     let json = serde_json::to_vec_pretty(&report).expect("report serializes");
     heetr_data::write_atomic(&spec.out.join("results.json"), &json)?;
     Ok(report)
@@ -276,15 +283,13 @@ fn probe(
     groups: &[(String, PolicySpec)],
     server: &ServerConfig,
     cameras: &[String],
+    any_ckpt: bool,
 ) -> Result<(EnvClient, EnvInfo)> {
     let mut probe = EnvClient::spawn(server)?;
-    let from_ckpt = groups
-        .iter()
-        .any(|(_, p)| matches!(p, PolicySpec::Checkpoint(_)));
     let info = probe.make(&make_spec(spec, cameras)).map_err(|e| {
         if let Some(hint) = other_suite_hint(&mut probe, spec, &e) {
             EvalError::Input(hint)
-        } else if from_ckpt {
+        } else if any_ckpt {
             EvalError::Input(format!(
                 "the checkpoint needs cameras {cameras:?} at {}px, and the env cannot provide them: {e}",
                 spec.resolution
@@ -299,24 +304,6 @@ fn probe(
         }
     }
     Ok((probe, info))
-}
-
-/// With `--goal demo` and a checkpoint to evaluate, the demos' goal frames.
-fn demo_goals_for(
-    spec: &EvalSpec,
-    groups: &[(String, PolicySpec)],
-    info: &EnvInfo,
-    cameras: &[String],
-) -> Result<Option<DemoGoals>> {
-    let any_ckpt = groups
-        .iter()
-        .any(|(_, p)| matches!(p, PolicySpec::Checkpoint(_)));
-    match &spec.goal {
-        GoalMode::Demo { dataset } if any_ckpt => {
-            Ok(Some(Arc::new(demo_goals(dataset, &info.task, cameras)?)))
-        }
-        _ => Ok(None),
-    }
 }
 
 /// Every (group, episode) in order; results land in their slots as they finish.

@@ -490,7 +490,7 @@ fn start_model(
         best_metric: None,
         collapse: CollapseMonitor::default(),
     };
-    let model = match resume_from {
+    let mut model = match resume_from {
         Some((step, ck)) => {
             state = RunDir::read_state(ck)?;
             if state.step != *step {
@@ -531,7 +531,6 @@ fn start_model(
         }
     };
     let (frozen, thawed) = cfg.freeze.plan(&model_cfg.cameras);
-    let mut model = model;
     for g in &frozen {
         model = model.set_trainable(g, false)?;
     }
