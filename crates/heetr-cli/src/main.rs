@@ -48,6 +48,7 @@ enum Cmd {
 }
 
 fn main() {
+    heetr_core::kernels::retain_freed_memory();
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new(&cli.log))

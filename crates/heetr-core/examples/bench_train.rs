@@ -46,13 +46,18 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
+    heetr_core::kernels::retain_freed_memory();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mode = args.first().map(String::as_str).unwrap_or("train");
     let model = args.get(1).map(String::as_str).unwrap_or("small");
     let cfg = config(model);
-    // HEETR_GEMM_CONV=0: burn's own conv2d everywhere (A/B of the GEMM conv path).
-    let gemm = std::env::var("HEETR_GEMM_CONV").map_or(true, |v| v != "0");
-    heetr_core::kernels::set_gemm_conv(gemm);
+    // HEETR_KERNELS=burn: burn's own ops everywhere (the A/B of heetr_core::kernels).
+    let kernels = match std::env::var("HEETR_KERNELS").as_deref() {
+        Ok("burn") => "burn",
+        Ok("heetr") | Err(_) => "heetr",
+        Ok(other) => panic!("HEETR_KERNELS={other}: expected heetr or burn"),
+    };
+    heetr_core::kernels::set_kernels(kernels == "heetr");
     match mode {
         "train" => {
             let b: usize = args.get(2).map_or(8, |s| s.parse().unwrap());
@@ -80,7 +85,7 @@ fn main() {
             }
             let med = median(times);
             println!(
-                "{{\"impl\":\"burn-flex\",\"mode\":\"train\",\"model\":\"{model}\",\"gemm_conv\":{gemm},\"batch\":{b},\"steps\":{steps},\"s_per_step\":{med:.4},\"windows_per_s\":{:.3},\"fwd_s\":{:.4},\"bwd_opt_s\":{:.4}}}",
+                "{{\"impl\":\"burn-flex\",\"mode\":\"train\",\"model\":\"{model}\",\"kernels\":\"{kernels}\",\"batch\":{b},\"steps\":{steps},\"s_per_step\":{med:.4},\"windows_per_s\":{:.3},\"fwd_s\":{:.4},\"bwd_opt_s\":{:.4}}}",
                 b as f64 / med,
                 median(tf),
                 median(tb)
@@ -115,7 +120,7 @@ fn main() {
                     times.push(t0.elapsed().as_secs_f64());
                 }
                 println!(
-                    "{{\"impl\":\"burn-flex\",\"mode\":\"infer\",\"model\":\"{model}\",\"gemm_conv\":{gemm},\"cache\":{cache},\"steps\":{steps},\"ms_per_step\":{:.2}}}",
+                    "{{\"impl\":\"burn-flex\",\"mode\":\"infer\",\"model\":\"{model}\",\"kernels\":\"{kernels}\",\"cache\":{cache},\"steps\":{steps},\"ms_per_step\":{:.2}}}",
                     1e3 * median(times)
                 );
             }

@@ -20,7 +20,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
 use crate::config::{EncoderKind, ModelConfig, NormKind};
-use crate::kernels::{conv2d_gemm, gemm_conv_enabled, GEMM_CONV_MAX_PIXELS};
+use crate::kernels;
 
 /// BatchNorm, GroupNorm or nothing. Two options instead of an enum keep tensor paths stable.
 #[derive(Module, Debug)]
@@ -50,26 +50,23 @@ impl Norm {
     }
 
     /// `train = false` forces BatchNorm's running statistics even on an autodiff device.
-    fn forward(&self, x: Tensor<4>, train: bool) -> Tensor<4> {
+    /// `relu`: a ReLU follows (fused into the norm's kernel).
+    fn forward(&self, x: Tensor<4>, train: bool, relu: bool) -> Tensor<4> {
         if let Some(bn) = &self.bn {
             if train {
-                // Burn picks batch statistics when the device is autodiff and the layer is not frozen.
-                return bn.forward(x);
+                // Burn's rule: batch statistics when the device is autodiff and the layer is not frozen.
+                return kernels::batch_norm(bn, x, relu);
             }
-            let dev = x.device();
-            return burn::tensor::module::batch_norm(
-                x,
-                bn.gamma.val(),
-                bn.beta.val(),
-                bn.running_mean.value_sync().to_device(&dev),
-                bn.running_var.value_sync().to_device(&dev),
-                bn.epsilon,
-            );
+            return kernels::batch_norm_running(bn, x, relu);
         }
         if let Some(gn) = &self.gn {
-            return gn.forward(x);
+            return kernels::group_norm(gn, x, relu);
         }
-        x
+        if relu {
+            burn::tensor::activation::relu(x)
+        } else {
+            x
+        }
     }
 }
 
@@ -80,12 +77,6 @@ pub struct ConvNorm {
     pub conv: Conv2d,
     /// Its normalisation.
     pub norm: Norm,
-    /// Stride (for the GEMM path).
-    pub stride: usize,
-    /// Padding (for the GEMM path).
-    pub pad: usize,
-    /// Compute with [`conv2d_gemm`] instead of burn's conv2d (small output maps).
-    pub gemm: bool,
 }
 
 impl ConvNorm {
@@ -108,29 +99,13 @@ impl ConvNorm {
         Self {
             conv,
             norm: Norm::new(norm, groups, cout, device),
-            stride,
-            pad,
-            gemm: false,
         }
     }
 
-    /// Chooses the compute path from the input side `hw`; returns the output side.
-    /// `image_layer`: the input is the image (no gradient wrt it is needed).
-    fn plan(mut self, hw: usize, image_layer: bool) -> (Self, usize) {
-        let k = self.conv.weight.dims()[2];
-        let out = (hw + 2 * self.pad - k) / self.stride + 1;
-        self.gemm = out * out <= GEMM_CONV_MAX_PIXELS || (image_layer && k <= 3);
-        (self, out)
-    }
-
-    fn forward(&self, x: Tensor<4>, train: bool) -> Tensor<4> {
-        let y = if self.gemm && gemm_conv_enabled() {
-            let bias = self.conv.bias.as_ref().map(|b| b.val());
-            conv2d_gemm(x, self.conv.weight.val(), bias, self.stride, self.pad)
-        } else {
-            self.conv.forward(x)
-        };
-        self.norm.forward(y, train)
+    /// Conv, norm, and ReLU when `relu`.
+    fn forward(&self, x: Tensor<4>, train: bool, relu: bool) -> Tensor<4> {
+        self.norm
+            .forward(kernels::conv2d(&self.conv, x), train, relu)
     }
 }
 
@@ -155,10 +130,10 @@ impl BasicBlock {
     }
 
     fn forward(&self, x: Tensor<4>, train: bool) -> Tensor<4> {
-        let y = relu(self.c1.forward(x.clone(), train));
-        let y = self.c2.forward(y, train);
+        let y = self.c1.forward(x.clone(), train, true);
+        let y = self.c2.forward(y, train, false);
         let id = match &self.down {
-            Some(d) => d.forward(x, train),
+            Some(d) => d.forward(x, train, false),
             None => x,
         };
         relu(y + id)
@@ -191,9 +166,7 @@ impl CameraEncoder {
         let (n, g) = (cfg.norm, cfg.norm_groups);
         let (stem, pool, blocks, convs, c_out) = match cfg.encoder {
             EncoderKind::Resnet18 => {
-                let (stem, hw) =
-                    ConvNorm::new(3, 64, 7, 2, 3, n, g, device).plan(cfg.crop_size, true);
-                let mut hw = (hw + 2 - 3) / 2 + 1; // max-pool 3x3/2, pad 1
+                let stem = ConvNorm::new(3, 64, 7, 2, 3, n, g, device);
                 let pool = MaxPool2dConfig::new([3, 3])
                     .with_strides([2, 2])
                     .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
@@ -203,30 +176,21 @@ impl CameraEncoder {
                 for (i, cout) in [64, 128, 256, 512].into_iter().enumerate() {
                     for j in 0..2 {
                         let stride = if i > 0 && j == 0 { 2 } else { 1 };
-                        let down = (stride != 1 || cin != cout).then(|| {
-                            ConvNorm::new(cin, cout, 1, stride, 0, n, g, device)
-                                .plan(hw, false)
-                                .0
-                        });
-                        let (c1, out) =
-                            ConvNorm::new(cin, cout, 3, stride, 1, n, g, device).plan(hw, false);
-                        let (c2, _) =
-                            ConvNorm::new(cout, cout, 3, 1, 1, n, g, device).plan(out, false);
+                        let down = (stride != 1 || cin != cout)
+                            .then(|| ConvNorm::new(cin, cout, 1, stride, 0, n, g, device));
+                        let c1 = ConvNorm::new(cin, cout, 3, stride, 1, n, g, device);
+                        let c2 = ConvNorm::new(cout, cout, 3, 1, 1, n, g, device);
                         blocks.push(BasicBlock { c1, c2, down });
-                        hw = out;
                         cin = cout;
                     }
                 }
                 (Some(stem), Some(pool), blocks, Vec::new(), 512)
             }
             EncoderKind::Small => {
-                let mut hw = cfg.crop_size;
-                let mut convs = Vec::new();
-                for (i, (cin, cout)) in [(3, 32), (32, 64), (64, 64)].into_iter().enumerate() {
-                    let (c, out) = ConvNorm::new(cin, cout, 3, 2, 1, n, g, device).plan(hw, i == 0);
-                    convs.push(c);
-                    hw = out;
-                }
+                let convs = [(3, 32), (32, 64), (64, 64)]
+                    .into_iter()
+                    .map(|(cin, cout)| ConvNorm::new(cin, cout, 3, 2, 1, n, g, device))
+                    .collect();
                 (None, None, Vec::new(), convs, 64)
             }
         };
@@ -261,13 +225,13 @@ impl CameraEncoder {
     pub fn keypoints_of(&self, x: Tensor<4>, train: bool) -> Tensor<2> {
         let mut x = x;
         if let (Some(stem), Some(pool)) = (&self.stem, &self.pool) {
-            x = pool.forward(relu(stem.forward(x, train)));
+            x = kernels::max_pool2d(pool, stem.forward(x, train, true));
         }
         for b in &self.blocks {
             x = b.forward(x, train);
         }
         for c in &self.convs {
-            x = relu(c.forward(x, train));
+            x = c.forward(x, train, true);
         }
         let mut maps = self.keypoints.forward(x);
         if let Some(lt) = &self.log_temperature {

@@ -1,0 +1,527 @@
+//! 2-D convolution on NCHW `f32` slices as batch-folded GEMMs: forward `Y = W · cols(x)`,
+//! weight gradient `dW = dY · cols(x)ᵀ`, input gradient `col2im(Wᵀ · dY)`. One GEMM per chunk of
+//! images (as many as keep the im2col matrix under [`COLS_LIMIT`]), so the weight is packed
+//! once per chunk instead of once per image (burn-flex's per-image loop), and no layout
+//! conversion: inputs and outputs stay NCHW.
+
+use std::cell::RefCell;
+
+use gemm::Parallelism;
+use rayon::prelude::*;
+
+/// Most floats one im2col matrix may hold (4 MiB, an eighth of this machine's shared 32 MiB L3):
+/// larger batches go in chunks of images. 1 Mi floats against 8 Mi on the paper model's step,
+/// paired over 3 rounds: +24 %, +9 %, -3 % (docs/BENCHMARKS.md).
+pub const COLS_LIMIT: usize = 1 << 20;
+
+/// The geometry of one convolution (square kernel, same stride and padding on both axes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvShape {
+    /// Batch.
+    pub n: usize,
+    /// Input channels.
+    pub c: usize,
+    /// Input height.
+    pub h: usize,
+    /// Input width.
+    pub w: usize,
+    /// Output channels.
+    pub o: usize,
+    /// Kernel side.
+    pub k: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Zero padding on every side.
+    pub pad: usize,
+}
+
+impl ConvShape {
+    /// Output height and width.
+    pub fn out_hw(&self) -> (usize, usize) {
+        (
+            (self.h + 2 * self.pad - self.k) / self.stride + 1,
+            (self.w + 2 * self.pad - self.k) / self.stride + 1,
+        )
+    }
+
+    /// Rows of the im2col matrix (`c * k * k`, the weight's flattened `[C, k, k]`).
+    fn kdim(&self) -> usize {
+        self.c * self.k * self.k
+    }
+
+    /// Images per GEMM so that the im2col matrix stays under `limit` floats.
+    fn chunk(&self, limit: usize) -> usize {
+        let (ho, wo) = self.out_hw();
+        (limit / (self.kdim() * ho * wo).max(1)).clamp(1, self.n.max(1))
+    }
+}
+
+thread_local! {
+    /// Per-thread scratch (im2col matrix, GEMM-layout output, padded input): reused from call to
+    /// call and layer to layer, so a step neither allocates nor zeroes them (every use writes
+    /// the part it reads).
+    static SCRATCH: RefCell<[Vec<f32>; 3]> = const { RefCell::new([Vec::new(), Vec::new(), Vec::new()]) };
+}
+
+/// Runs `f` on three scratch buffers of the given lengths (this thread's pool; fresh ones when
+/// the pool is already in use further up the stack).
+fn with_scratch<R>(lens: [usize; 3], f: impl FnOnce([&mut [f32]; 3]) -> R) -> R {
+    let taken = SCRATCH.with(|s| s.try_borrow_mut().map(|mut s| std::mem::take(&mut *s)).ok());
+    let mut bufs = taken.unwrap_or_default();
+    for (v, &len) in bufs.iter_mut().zip(&lens) {
+        if v.len() < len {
+            v.resize(len, 0.0);
+        }
+    }
+    let [a, b, c] = &mut bufs;
+    let r = f([&mut a[..lens[0]], &mut b[..lens[1]], &mut c[..lens[2]]]);
+    SCRATCH.with(|s| {
+        if let Ok(mut s) = s.try_borrow_mut() {
+            *s = bufs;
+        }
+    });
+    r
+}
+
+/// Threads for a GEMM of this size: small ones run on the calling thread (burn-flex's rule).
+fn parallelism(m: usize, n: usize, k: usize) -> Parallelism {
+    if m * n * k >= 192 * 192 * 192 && rayon::current_num_threads() > 1 {
+        Parallelism::Rayon(0)
+    } else {
+        Parallelism::None
+    }
+}
+
+/// `dst[m, n] (= dst * acc) + a · b` for row-major matrices given by their row and column
+/// strides (a transpose is a swap of strides).
+#[allow(clippy::too_many_arguments)]
+fn matmul(
+    dst: &mut [f32],
+    (m, n, kd): (usize, usize, usize),
+    a: &[f32],
+    (a_rs, a_cs): (usize, usize),
+    b: &[f32],
+    (b_rs, b_cs): (usize, usize),
+    accumulate: bool,
+) {
+    assert!(dst.len() >= m * n);
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(kd == 0 || (m - 1) * a_rs + (kd - 1) * a_cs < a.len());
+    assert!(kd == 0 || (kd - 1) * b_rs + (n - 1) * b_cs < b.len());
+    // SAFETY: the asserts above keep every index the GEMM reads or writes inside the slices;
+    // dst does not alias a or b (distinct borrows).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            kd,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.as_ptr(),
+            a_cs as isize,
+            a_rs as isize,
+            b.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism(m, n, kd),
+        );
+    }
+}
+
+/// The padded input side and, per output pixel, its top-left tap's offset in a padded plane:
+/// tap `(ky, kx)` of output pixel `p` reads padded index `ky * wp + kx + base[p]`, so im2col and
+/// col2im are branch-free gathers and scatters, whatever the map size.
+fn taps(s: &ConvShape) -> (usize, usize, Vec<usize>) {
+    let (ho, wo) = s.out_hw();
+    let (hp, wp) = (s.h + 2 * s.pad, s.w + 2 * s.pad);
+    let base = (0..ho * wo)
+        .map(|p| (p / wo) * s.stride * wp + (p % wo) * s.stride)
+        .collect();
+    (hp, wp, base)
+}
+
+/// Images `b0..b0+nb` of `x`, zero-padded by `s.pad` on every side, into `xp`.
+fn pad_into(x: &[f32], s: &ConvShape, b0: usize, nb: usize, xp: &mut [f32]) {
+    let (hp, wp, p) = (s.h + 2 * s.pad, s.w + 2 * s.pad, s.pad);
+    let hw_in = s.h * s.w;
+    xp[..nb * s.c * hp * wp]
+        .par_chunks_mut(hp * wp)
+        .enumerate()
+        .for_each(|(i, dst)| {
+            let src = &x[(b0 * s.c + i) * hw_in..][..hw_in];
+            dst[..p * wp].fill(0.0);
+            dst[(p + s.h) * wp..].fill(0.0);
+            for y in 0..s.h {
+                let line = &mut dst[(p + y) * wp..][..wp];
+                line[..p].fill(0.0);
+                line[p + s.w..].fill(0.0);
+                line[p..p + s.w].copy_from_slice(&src[y * s.w..][..s.w]);
+            }
+        });
+}
+
+/// im2col of images `b0..b0+nb`: `cols[(c, ky, kx), (b, oy, ox)]`, zero outside the image.
+/// `xp` is scratch for the padded images (unused without padding).
+fn im2col(x: &[f32], s: &ConvShape, b0: usize, nb: usize, cols: &mut [f32], xp: &mut [f32]) {
+    let (ho, wo) = s.out_hw();
+    let (hp, wp, base) = taps(s);
+    let (hw_out, k) = (ho * wo, s.k);
+    let src: &[f32] = if s.pad > 0 {
+        pad_into(x, s, b0, nb, xp);
+        xp
+    } else {
+        &x[b0 * s.c * hp * wp..]
+    };
+    let row = nb * hw_out;
+    cols[..s.kdim() * row]
+        .par_chunks_mut(row)
+        .enumerate()
+        .for_each(|(r, dst)| {
+            let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+            let off = ky * wp + kx;
+            for b in 0..nb {
+                let plane = &src[(b * s.c + ci) * hp * wp + off..];
+                for (d, &i) in dst[b * hw_out..][..hw_out].iter_mut().zip(&base) {
+                    *d = plane[i];
+                }
+            }
+        });
+}
+
+/// Adds `dcols` (im2col layout of images `b0..b0+nb`) back into `dx`'s planes: each plane
+/// (parallel) is accumulated padded in a per-task buffer, then cropped into `dx`.
+fn col2im(dcols: &[f32], s: &ConvShape, b0: usize, nb: usize, dx: &mut [f32]) {
+    let (ho, wo) = s.out_hw();
+    let (hp, wp, base) = taps(s);
+    let (hw_in, hw_out, k, p) = (s.h * s.w, ho * wo, s.k, s.pad);
+    let row = nb * hw_out;
+    dx[b0 * s.c * hw_in..(b0 + nb) * s.c * hw_in]
+        .par_chunks_mut(hw_in)
+        .enumerate()
+        .for_each_init(
+            || vec![0f32; hp * wp],
+            |acc, (i, plane)| {
+                let (b, ci) = (i / s.c, i % s.c);
+                acc.fill(0.0);
+                for tap in 0..k * k {
+                    let g = &dcols[(ci * k * k + tap) * row + b * hw_out..][..hw_out];
+                    let dst = &mut acc[(tap / k) * wp + tap % k..];
+                    for (&v, &j) in g.iter().zip(&base) {
+                        dst[j] += v;
+                    }
+                }
+                for y in 0..s.h {
+                    plane[y * s.w..][..s.w].copy_from_slice(&acc[(y + p) * wp + p..][..s.w]);
+                }
+            },
+        );
+}
+
+/// NCHW images `b0..b0+nb` of `y` -> the GEMM layout `[O, nb*HW]`.
+fn to_gemm_layout(y: &[f32], s: &ConvShape, b0: usize, nb: usize, out: &mut [f32]) {
+    let (ho, wo) = s.out_hw();
+    let (hw, row) = (ho * wo, nb * ho * wo);
+    out[..s.o * row]
+        .par_chunks_mut(row)
+        .enumerate()
+        .for_each(|(o, dst)| {
+            for b in 0..nb {
+                dst[b * hw..][..hw].copy_from_slice(&y[((b0 + b) * s.o + o) * hw..][..hw]);
+            }
+        });
+}
+
+/// The GEMM layout `[O, nb*HW]` -> NCHW images `b0..b0+nb` of `y`.
+fn from_gemm_layout(g: &[f32], s: &ConvShape, b0: usize, nb: usize, y: &mut [f32]) {
+    let (ho, wo) = s.out_hw();
+    let (hw, row) = (ho * wo, nb * ho * wo);
+    y[b0 * s.o * hw..(b0 + nb) * s.o * hw]
+        .par_chunks_mut(hw)
+        .enumerate()
+        .for_each(|(i, dst)| {
+            let (b, o) = (i / s.o, i % s.o);
+            dst.copy_from_slice(&g[o * row + b * hw..][..hw]);
+        });
+}
+
+/// Forward: `x` `[n, c, h, w]`, `weight` `[o, c, k, k]` -> `[n, o, ho, wo]`.
+pub fn forward(x: &[f32], weight: &[f32], s: &ConvShape) -> Vec<f32> {
+    forward_chunked(x, weight, s, s.chunk(COLS_LIMIT))
+}
+
+fn forward_chunked(x: &[f32], weight: &[f32], s: &ConvShape, chunk: usize) -> Vec<f32> {
+    let (ho, wo) = s.out_hw();
+    let (hw, kd) = (ho * wo, s.kdim());
+    let mut y = vec![0f32; s.n * s.o * hw];
+    let padded = chunk * s.c * (s.h + 2 * s.pad) * (s.w + 2 * s.pad);
+    with_scratch(
+        [kd * chunk * hw, s.o * chunk * hw, padded],
+        |[cols, tmp, xp]| {
+            for b0 in (0..s.n).step_by(chunk) {
+                let nb = chunk.min(s.n - b0);
+                im2col(x, s, b0, nb, cols, xp);
+                let cols_n = nb * hw;
+                matmul(
+                    tmp,
+                    (s.o, cols_n, kd),
+                    weight,
+                    (kd, 1),
+                    cols,
+                    (cols_n, 1),
+                    false,
+                );
+                from_gemm_layout(tmp, s, b0, nb, &mut y);
+            }
+        },
+    );
+    y
+}
+
+/// Gradients `(dx, dweight)` from the output gradient `dy`; `dx` only when `need_dx` (the image
+/// layer needs none), `dweight` only when `need_dw`.
+pub fn backward(
+    x: &[f32],
+    weight: &[f32],
+    dy: &[f32],
+    s: &ConvShape,
+    need_dx: bool,
+    need_dw: bool,
+) -> Grads {
+    backward_chunked(x, weight, dy, s, (need_dx, need_dw), s.chunk(COLS_LIMIT))
+}
+
+type Grads = (Option<Vec<f32>>, Option<Vec<f32>>);
+
+fn backward_chunked(
+    x: &[f32],
+    weight: &[f32],
+    dy: &[f32],
+    s: &ConvShape,
+    (need_dx, need_dw): (bool, bool),
+    chunk: usize,
+) -> Grads {
+    let (ho, wo) = s.out_hw();
+    let (hw, kd) = (ho * wo, s.kdim());
+    let mut dx = need_dx.then(|| vec![0f32; s.n * s.c * s.h * s.w]);
+    let mut dw = need_dw.then(|| vec![0f32; s.o * kd]);
+    let padded = chunk * s.c * (s.h + 2 * s.pad) * (s.w + 2 * s.pad);
+    with_scratch(
+        [kd * chunk * hw, s.o * chunk * hw, padded],
+        |[cols, dyg, xp]| {
+            for (i, b0) in (0..s.n).step_by(chunk).enumerate() {
+                let nb = chunk.min(s.n - b0);
+                let cols_n = nb * hw;
+                to_gemm_layout(dy, s, b0, nb, dyg);
+                if let Some(dw) = dw.as_mut() {
+                    im2col(x, s, b0, nb, cols, xp);
+                    // dW[o, kd] += dY[o, cols_n] · cols[kd, cols_n]ᵀ
+                    matmul(
+                        dw,
+                        (s.o, kd, cols_n),
+                        dyg,
+                        (cols_n, 1),
+                        cols,
+                        (1, cols_n),
+                        i > 0,
+                    );
+                }
+                if let Some(dx) = dx.as_mut() {
+                    // dcols[kd, cols_n] = Wᵀ[kd, o] · dY[o, cols_n]
+                    matmul(
+                        cols,
+                        (kd, cols_n, s.o),
+                        weight,
+                        (1, kd),
+                        dyg,
+                        (cols_n, 1),
+                        false,
+                    );
+                    col2im(cols, s, b0, nb, dx);
+                }
+            }
+        },
+    );
+    (dx, dw)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rand(seed: &mut u64, len: usize) -> Vec<f32> {
+        (0..len)
+            .map(|_| {
+                *seed ^= *seed << 13;
+                *seed ^= *seed >> 7;
+                *seed ^= *seed << 17;
+                (*seed % 2001) as f32 / 1000.0 - 1.0
+            })
+            .collect()
+    }
+
+    /// Direct 7-loop convolution in f64.
+    fn reference(x: &[f32], w: &[f32], s: &ConvShape) -> Vec<f64> {
+        let (ho, wo) = s.out_hw();
+        let mut y = vec![0f64; s.n * s.o * ho * wo];
+        for b in 0..s.n {
+            for o in 0..s.o {
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        let mut acc = 0f64;
+                        for c in 0..s.c {
+                            for ky in 0..s.k {
+                                for kx in 0..s.k {
+                                    let iy = (oy * s.stride + ky) as isize - s.pad as isize;
+                                    let ix = (ox * s.stride + kx) as isize - s.pad as isize;
+                                    if iy >= 0
+                                        && ix >= 0
+                                        && (iy as usize) < s.h
+                                        && (ix as usize) < s.w
+                                    {
+                                        acc += x[((b * s.c + c) * s.h + iy as usize) * s.w
+                                            + ix as usize]
+                                            as f64
+                                            * w[((o * s.c + c) * s.k + ky) * s.k + kx] as f64;
+                                    }
+                                }
+                            }
+                        }
+                        y[((b * s.o + o) * ho + oy) * wo + ox] = acc;
+                    }
+                }
+            }
+        }
+        y
+    }
+
+    const SHAPES: [ConvShape; 5] = [
+        ConvShape {
+            n: 2,
+            c: 3,
+            h: 7,
+            w: 7,
+            o: 4,
+            k: 3,
+            stride: 1,
+            pad: 1,
+        },
+        ConvShape {
+            n: 1,
+            c: 4,
+            h: 6,
+            w: 5,
+            o: 5,
+            k: 3,
+            stride: 2,
+            pad: 1,
+        },
+        ConvShape {
+            n: 3,
+            c: 4,
+            h: 5,
+            w: 5,
+            o: 6,
+            k: 1,
+            stride: 2,
+            pad: 0,
+        },
+        ConvShape {
+            n: 2,
+            c: 2,
+            h: 9,
+            w: 9,
+            o: 3,
+            k: 7,
+            stride: 2,
+            pad: 3,
+        },
+        ConvShape {
+            n: 1,
+            c: 1,
+            h: 1,
+            w: 1,
+            o: 2,
+            k: 1,
+            stride: 1,
+            pad: 0,
+        },
+    ];
+
+    #[test]
+    fn forward_equals_the_direct_convolution() {
+        let mut seed = 7;
+        for s in SHAPES {
+            let x = rand(&mut seed, s.n * s.c * s.h * s.w);
+            let w = rand(&mut seed, s.o * s.c * s.k * s.k);
+            let y = forward(&x, &w, &s);
+            for (a, b) in y.iter().zip(reference(&x, &w, &s)) {
+                assert!((*a as f64 - b).abs() < 1e-4, "{s:?}: {a} vs {b}");
+            }
+        }
+    }
+
+    /// Gradients of sum(y * r) against the adjoint identity: <dy, conv(x)> is linear in x and
+    /// in w, so <dx, x> and <dw, w> both equal <dy, y> exactly (up to rounding).
+    #[test]
+    fn gradients_are_the_adjoints_of_the_forward() {
+        let mut seed = 11;
+        for s in SHAPES {
+            let x = rand(&mut seed, s.n * s.c * s.h * s.w);
+            let w = rand(&mut seed, s.o * s.c * s.k * s.k);
+            let y = reference(&x, &w, &s);
+            let dy = rand(&mut seed, y.len());
+            let (dx, dw) = backward(&x, &w, &dy, &s, true, true);
+            let dot = |a: &[f32], b: &[f32]| {
+                a.iter()
+                    .zip(b)
+                    .map(|(p, q)| *p as f64 * *q as f64)
+                    .sum::<f64>()
+            };
+            let want: f64 = dy.iter().zip(&y).map(|(p, q)| *p as f64 * q).sum();
+            assert!((dot(&dx.unwrap(), &x) - want).abs() < 1e-3, "{s:?} dx");
+            assert!((dot(&dw.unwrap(), &w) - want).abs() < 1e-3, "{s:?} dw");
+        }
+    }
+
+    #[test]
+    fn chunked_batches_give_the_same_numbers() {
+        // Batches split over several GEMMs (chunks of 2 images and of 1) must give the numbers of
+        // one GEMM over the whole batch.
+        let s = ConvShape {
+            n: 5,
+            c: 3,
+            h: 8,
+            w: 8,
+            o: 4,
+            k: 3,
+            stride: 2,
+            pad: 1,
+        };
+        let mut seed = 3;
+        let x = rand(&mut seed, s.n * s.c * s.h * s.w);
+        let w = rand(&mut seed, s.o * s.c * 9);
+        let dy = rand(&mut seed, s.n * s.o * 16);
+        let whole = (
+            forward_chunked(&x, &w, &s, 5),
+            backward_chunked(&x, &w, &dy, &s, (true, true), 5),
+        );
+        for chunk in [1, 2] {
+            let y = forward_chunked(&x, &w, &s, chunk);
+            let (dx, dw) = backward_chunked(&x, &w, &dy, &s, (true, true), chunk);
+            assert_eq!(y, whole.0);
+            assert_eq!(dx, whole.1 .0);
+            for (a, b) in dw.unwrap().iter().zip(whole.1 .1.as_ref().unwrap()) {
+                assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+            }
+        }
+    }
+}
