@@ -50,13 +50,9 @@ enum Cmd {
 fn main() {
     heetr_core::kernels::retain_freed_memory();
     // HEETR_KERNELS=burn: burn's own ops instead of HEETR's CPU kernels (an A/B of the kernels).
-    match std::env::var("HEETR_KERNELS").as_deref() {
-        Err(_) | Ok("heetr") => {}
-        Ok("burn") => heetr_core::kernels::set_kernels(false),
-        Ok(other) => {
-            eprintln!("error: HEETR_KERNELS={other}: expected `heetr` (the default) or `burn`");
-            std::process::exit(2);
-        }
+    if let Err(e) = heetr_core::kernels::set_kernels_from_env() {
+        eprintln!("error: {e}");
+        std::process::exit(2);
     }
     let cli = Cli::parse();
     tracing_subscriber::fmt()

@@ -52,12 +52,12 @@ fn main() {
     let model = args.get(1).map(String::as_str).unwrap_or("small");
     let cfg = config(model);
     // HEETR_KERNELS=burn: burn's own ops everywhere (the A/B of heetr_core::kernels).
-    let kernels = match std::env::var("HEETR_KERNELS").as_deref() {
-        Ok("burn") => "burn",
-        Ok("heetr") | Err(_) => "heetr",
-        Ok(other) => panic!("HEETR_KERNELS={other}: expected heetr or burn"),
+    heetr_core::kernels::set_kernels_from_env().unwrap_or_else(|e| panic!("{e}"));
+    let kernels = if heetr_core::kernels::kernels_enabled() {
+        "heetr"
+    } else {
+        "burn"
     };
-    heetr_core::kernels::set_kernels(kernels == "heetr");
     match mode {
         "train" => {
             let b: usize = args.get(2).map_or(8, |s| s.parse().unwrap());

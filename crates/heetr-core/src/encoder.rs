@@ -62,11 +62,7 @@ impl Norm {
         if let Some(gn) = &self.gn {
             return kernels::group_norm(gn, x, relu);
         }
-        if relu {
-            burn::tensor::activation::relu(x)
-        } else {
-            x
-        }
+        kernels::maybe_relu(x, relu)
     }
 }
 

@@ -41,6 +41,21 @@ pub fn kernels_enabled() -> bool {
     KERNELS.load(Ordering::Relaxed)
 }
 
+/// Applies `HEETR_KERNELS` (`heetr`, the default, or `burn`: burn's own ops, the A/B of the
+/// kernels) to [`set_kernels`]; any other value is an error naming the variable and its values.
+pub fn set_kernels_from_env() -> Result<(), String> {
+    match std::env::var("HEETR_KERNELS").as_deref() {
+        Err(_) | Ok("heetr") => set_kernels(true),
+        Ok("burn") => set_kernels(false),
+        Ok(other) => {
+            return Err(format!(
+                "HEETR_KERNELS={other}: expected `heetr` (the default) or `burn`"
+            ))
+        }
+    }
+    Ok(())
+}
+
 /// The kernels serve `x` when they are on and `x` is an f32 tensor on the CPU backend.
 fn serves(x: &Tensor<4>) -> bool {
     kernels_enabled()
@@ -48,7 +63,8 @@ fn serves(x: &Tensor<4>) -> bool {
         && matches!(x.device().inner().as_dispatch(), DispatchDevice::Flex(_))
 }
 
-fn maybe_relu(x: Tensor<4>, relu: bool) -> Tensor<4> {
+/// ReLU when `relu`: what follows a norm when no kernel fuses it.
+pub(crate) fn maybe_relu(x: Tensor<4>, relu: bool) -> Tensor<4> {
     if relu {
         relu_op(x)
     } else {
@@ -118,12 +134,9 @@ pub fn max_pool2d(pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
 
 /// `gn(x)`, then ReLU when `relu`.
 pub fn group_norm(gn: &GroupNorm, x: Tensor<4>, relu: bool) -> Tensor<4> {
-    let (Some(gamma), Some(beta)) = (&gn.gamma, &gn.beta) else {
+    let (Some(gamma), Some(beta), true) = (&gn.gamma, &gn.beta, serves(&x)) else {
         return maybe_relu(gn.forward(x), relu);
     };
-    if !serves(&x) {
-        return maybe_relu(gn.forward(x), relu);
-    }
     Tensor::from_dispatch(<Dispatch as KernelOps>::heetr_group_norm(
         x.into_dispatch(),
         gamma.val().into_dispatch(),
