@@ -606,12 +606,12 @@ mod tests {
         (m, dev)
     }
 
-    /// burn-flex draws a different dropout mask on the first forward after `Device::seed` in a
-    /// fresh test thread than on later identical calls; one throw-away step makes both paths
-    /// compared below draw alike.
-    fn warm_up(m: &Heetr, input: &ModelInput) {
-        let out = m.forward(input, true).unwrap();
-        let _ = loss_and_grads(m, out, input);
+    /// The paths compared below take no dropout: burn-flex's RNG is one per process, shared with
+    /// the tests running beside them, so `Device::seed` does not fix the masks a test draws (the
+    /// cause of a CI failure, loss 1.1140 vs 1.1151). The crops come from the model's own RNG.
+    fn no_dropout(mut cfg: heetr_core::ModelConfig) -> heetr_core::ModelConfig {
+        (cfg.dropout, cfg.embedding_dropout) = (0.0, 0.0);
+        cfg
     }
 
     #[test]
@@ -620,18 +620,14 @@ mod tests {
         let (ds, sampler) = data(tmp.path(), GoalSource::OtherEpisode);
         // Crop = image, so the uncached path's random crop is the cache's centre crop. GroupNorm:
         // with BatchNorm the uncached path uses batch statistics (docs/TRAINING.md), the cache
-        // running ones, by design. No dropout: with it the two paths draw different (equally valid)
-        // masks on burn-flex, even after a warm-up (measured), so they cannot be compared.
-        let mut cfg = model_cfg(NormKind::Group, 16);
-        (cfg.dropout, cfg.embedding_dropout) = (0.0, 0.0);
+        // running ones, by design.
+        let cfg = no_dropout(model_cfg(NormKind::Group, 16));
         let (m, dev) = model(&cfg, true);
         let batch = sampler.batch(0).unwrap();
         let ids = FrameIds::of(&batch);
         let input = input_of(&cfg, batch);
-        warm_up(&m, &input);
 
         m.seed_crops(1);
-        dev.seed(7);
         let uncached = loss_and_grads(&m, m.forward(&input, true).unwrap(), &input);
 
         let src = CacheSource {
@@ -651,7 +647,6 @@ mod tests {
         let feats = cache
             .features(0, false, &input, &ids, &mut rng, &dev)
             .unwrap();
-        dev.seed(7);
         let out = m.forward_features(&feats, StepData::from(&input), true);
         let cached = loss_and_grads(&m, out, &input);
         assert!(!cached.1.is_empty(), "the transformer has gradients");
@@ -684,8 +679,8 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let (_, sampler) = data(tmp.path(), GoalSource::SameEpisode);
         // GroupNorm normalises per image, so statistics do not depend on duplicates.
-        let cfg = model_cfg(NormKind::Group, 16);
-        let (m, dev) = model(&cfg, false);
+        let cfg = no_dropout(model_cfg(NormKind::Group, 16));
+        let (m, _) = model(&cfg, false);
         let batch = sampler.batch(0).unwrap();
         let ids = FrameIds::of(&batch);
         let input = input_of(&cfg, batch);
@@ -696,12 +691,9 @@ mod tests {
             plan.distinct(),
             plan.total()
         );
-        warm_up(&m, &input);
         m.seed_crops(1);
-        dev.seed(7);
         let dup = loss_and_grads(&m, m.forward(&input, true).unwrap(), &input);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        dev.seed(7);
         let feats = encode_distinct(&m, &input, &plan, &mut rng, true);
         let out = m.forward_features(&feats, StepData::from(&input), true);
         let distinct = loss_and_grads(&m, out, &input);
