@@ -38,6 +38,7 @@ use crate::config::{ActionHead, InputModality, ModelConfig, PositionKind};
 use crate::encoder::{frames_to_tensor, random_offsets, CameraEncoder};
 use crate::error::Result;
 use crate::input::{BatchPresence, ModelInput};
+use crate::kernels::{self, DropoutRng};
 use crate::transformer::Gpt;
 
 /// One learnable vector per modality (zero init, as PLEX's `impute_style='trainable'`).
@@ -108,6 +109,9 @@ pub struct Heetr {
     /// Crop offsets in training; shared by clones so augmentation keeps advancing.
     #[module(skip)]
     rng: Arc<Mutex<ChaCha8Rng>>,
+    /// Dropout masks in training; shared by clones like `rng`.
+    #[module(skip)]
+    drop_rng: DropoutRng,
 }
 
 /// Image features of a batch: what the Policy caches per frame.
@@ -206,6 +210,7 @@ impl Heetr {
             },
             cfg: cfg.clone(),
             rng: Arc::new(Mutex::new(ChaCha8Rng::seed_from_u64(0))),
+            drop_rng: DropoutRng::default(),
         })
     }
 
@@ -229,6 +234,12 @@ impl Heetr {
     /// Reseeds the training crop RNG.
     pub fn seed_crops(&self, seed: u64) {
         *self.rng.lock().unwrap_or_else(|e| e.into_inner()) = ChaCha8Rng::seed_from_u64(seed);
+    }
+
+    /// Reseeds the dropout masks (on the CPU kernels; burn's dropout on other devices draws from
+    /// the device's RNG, `Device::seed`).
+    pub fn seed_dropout(&self, seed: u64) {
+        self.drop_rng.seed(seed);
     }
 
     /// The device of the parameters.
@@ -364,13 +375,14 @@ impl Heetr {
             .embedder
             .ln
             .forward(Tensor::cat(vec![goal_tok, steps], 1));
-        if train {
-            x = self.embedder.drop.forward(x);
+        let drop = train.then_some(&self.drop_rng);
+        if let Some(rng) = drop {
+            x = kernels::dropout(&self.embedder.drop, x, rng);
         }
         let n = 1 + w * s;
         let y = self
             .gpt
-            .forward(x, attention_mask(d.valid, b, w, s, &dev), train);
+            .forward(x, attention_mask(d.valid, b, w, s, &dev), drop);
 
         let y = y.narrow(1, 1, w * s).reshape([b, w, s, h]);
         let at_obs = y.clone().narrow(2, nc, 1).reshape([b, w, h]);

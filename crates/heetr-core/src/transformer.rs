@@ -9,6 +9,7 @@ use burn::tensor::activation::{gelu, relu, softmax};
 use burn::tensor::{Bool, Device, Tensor};
 
 use crate::config::{Activation, ModelConfig};
+use crate::kernels::{self, DropoutRng};
 
 fn gpt_linear(din: usize, dout: usize, device: &Device) -> Linear {
     LinearConfig::new(din, dout)
@@ -34,7 +35,7 @@ pub struct Attention {
 
 impl Attention {
     /// `mask`: [B, heads, N, N], true = blocked (future or padded key).
-    fn forward(&self, x: Tensor<3>, mask: Tensor<4, Bool>, train: bool) -> Tensor<3> {
+    fn forward(&self, x: Tensor<3>, mask: Tensor<4, Bool>, drop: Option<&DropoutRng>) -> Tensor<3> {
         let [b, n, h] = x.dims();
         let (nh, dh) = (self.heads, h / self.heads);
         // [B, N, 3, nh, dh] -> [3, B, nh, N, dh]
@@ -50,8 +51,8 @@ impl Attention {
             .mul_scalar(1.0 / (dh as f64).sqrt());
         let scores = scores.mask_fill(mask, f32::NEG_INFINITY);
         let mut att = softmax(scores, 3);
-        if train {
-            att = self.attn_drop.forward(att);
+        if let Some(rng) = drop {
+            att = kernels::dropout(&self.attn_drop, att, rng);
         }
         let y = att.matmul(v).swap_dims(1, 2).reshape([b, n, h]);
         self.proj.forward(y)
@@ -78,9 +79,12 @@ pub struct Block {
 }
 
 impl Block {
-    fn forward(&self, x: Tensor<3>, mask: Tensor<4, Bool>, train: bool) -> Tensor<3> {
-        let drop = |t: Tensor<3>| if train { self.drop.forward(t) } else { t };
-        let a = self.attn.forward(self.ln1.forward(x.clone()), mask, train);
+    fn forward(&self, x: Tensor<3>, mask: Tensor<4, Bool>, rng: Option<&DropoutRng>) -> Tensor<3> {
+        let drop = |t: Tensor<3>| match rng {
+            Some(rng) => kernels::dropout(&self.drop, t, rng),
+            None => t,
+        };
+        let a = self.attn.forward(self.ln1.forward(x.clone()), mask, rng);
         let x = x + drop(a);
         let m = self.fc.forward(self.ln2.forward(x.clone()));
         let m = if self.gelu { gelu(m) } else { relu(m) };
@@ -123,14 +127,20 @@ impl Gpt {
         }
     }
 
-    /// `x`: [B, N, H]; `mask`: [B, N, N] true = blocked. Returns [B, N, H].
-    pub fn forward(&self, x: Tensor<3>, mask: Tensor<3, Bool>, train: bool) -> Tensor<3> {
+    /// `x`: [B, N, H]; `mask`: [B, N, N] true = blocked. Returns [B, N, H]. `drop`: dropout with
+    /// masks from this stream (training), none when `None`.
+    pub fn forward(
+        &self,
+        x: Tensor<3>,
+        mask: Tensor<3, Bool>,
+        drop: Option<&DropoutRng>,
+    ) -> Tensor<3> {
         let [b, n, _] = x.dims();
         let heads = self.blocks.first().map_or(1, |bl| bl.attn.heads);
         let mask = mask.unsqueeze_dim::<4>(1).expand([b, heads, n, n]);
         let mut x = x;
         for blk in &self.blocks {
-            x = blk.forward(x, mask.clone(), train);
+            x = blk.forward(x, mask.clone(), drop);
         }
         self.ln_f.forward(x)
     }

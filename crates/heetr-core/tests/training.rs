@@ -350,3 +350,37 @@ fn resumed_optimizer_continues_like_the_original() {
     // Same ids, same moments, same schedule: bit-identical (fresh moments differ by ~1e-4).
     assert_eq!(max_abs_diff(&a, &b), 0.0, "resumed run diverged");
 }
+
+/// Dropout masks come from the model's own stream: the same seed gives the same training
+/// forward whatever the process-wide RNG did in between, another seed gives another one.
+#[test]
+fn dropout_masks_follow_the_models_seed_not_the_process_rng() {
+    let mut cfg = tiny_config();
+    (cfg.crop_size, cfg.dropout, cfg.embedding_dropout) = (cfg.image_size, 0.3, 0.2);
+    let dev = ad();
+    let m = Heetr::new(&cfg, &dev).unwrap();
+    let input = random_input(&cfg, 3, 4);
+    let pred = |seed: u64| -> Vec<f32> {
+        m.seed_dropout(seed);
+        m.forward(&input, true)
+            .unwrap()
+            .action_pred
+            .into_data()
+            .try_to_vec()
+            .unwrap()
+    };
+    let a = pred(5);
+    dev.seed(99);
+    let _ = Tensor::<2>::random([64, 64], burn::tensor::Distribution::Default, &dev);
+    assert_eq!(a, pred(5), "the same seed, the same masks");
+    let b = pred(6);
+    assert_ne!(a, b, "another seed, other masks");
+    let plain: Vec<f32> = m
+        .forward(&input, false)
+        .unwrap()
+        .action_pred
+        .into_data()
+        .try_to_vec()
+        .unwrap();
+    assert_ne!(a, plain, "training applies dropout");
+}

@@ -606,14 +606,6 @@ mod tests {
         (m, dev)
     }
 
-    /// The paths compared below take no dropout: burn-flex's RNG is one per process, shared with
-    /// the tests running beside them, so `Device::seed` does not fix the masks a test draws (the
-    /// cause of a CI failure, loss 1.1140 vs 1.1151). The crops come from the model's own RNG.
-    fn no_dropout(mut cfg: heetr_core::ModelConfig) -> heetr_core::ModelConfig {
-        (cfg.dropout, cfg.embedding_dropout) = (0.0, 0.0);
-        cfg
-    }
-
     #[test]
     fn a_step_on_cached_embeddings_equals_the_uncached_step() {
         let tmp = tempfile::tempdir().unwrap();
@@ -621,13 +613,15 @@ mod tests {
         // Crop = image, so the uncached path's random crop is the cache's centre crop. GroupNorm:
         // with BatchNorm the uncached path uses batch statistics (docs/TRAINING.md), the cache
         // running ones, by design.
-        let cfg = no_dropout(model_cfg(NormKind::Group, 16));
+        // Dropout on (0.2, 0.1): both paths draw their masks from the model's stream, reseeded.
+        let cfg = model_cfg(NormKind::Group, 16);
         let (m, dev) = model(&cfg, true);
         let batch = sampler.batch(0).unwrap();
         let ids = FrameIds::of(&batch);
         let input = input_of(&cfg, batch);
 
         m.seed_crops(1);
+        m.seed_dropout(7);
         let uncached = loss_and_grads(&m, m.forward(&input, true).unwrap(), &input);
 
         let src = CacheSource {
@@ -647,6 +641,7 @@ mod tests {
         let feats = cache
             .features(0, false, &input, &ids, &mut rng, &dev)
             .unwrap();
+        m.seed_dropout(7);
         let out = m.forward_features(&feats, StepData::from(&input), true);
         let cached = loss_and_grads(&m, out, &input);
         assert!(!cached.1.is_empty(), "the transformer has gradients");
@@ -679,7 +674,7 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let (_, sampler) = data(tmp.path(), GoalSource::SameEpisode);
         // GroupNorm normalises per image, so statistics do not depend on duplicates.
-        let cfg = no_dropout(model_cfg(NormKind::Group, 16));
+        let cfg = model_cfg(NormKind::Group, 16);
         let (m, _) = model(&cfg, false);
         let batch = sampler.batch(0).unwrap();
         let ids = FrameIds::of(&batch);
@@ -692,8 +687,10 @@ mod tests {
             plan.total()
         );
         m.seed_crops(1);
+        m.seed_dropout(7);
         let dup = loss_and_grads(&m, m.forward(&input, true).unwrap(), &input);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
+        m.seed_dropout(7);
         let feats = encode_distinct(&m, &input, &plan, &mut rng, true);
         let out = m.forward_features(&feats, StepData::from(&input), true);
         let distinct = loss_and_grads(&m, out, &input);

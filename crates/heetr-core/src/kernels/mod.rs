@@ -2,9 +2,10 @@
 //! backward passes as batch-folded GEMMs ([`conv`]), GroupNorm and BatchNorm fused with the ReLU
 //! that follows them, forward and backward ([`norm`]). They run behind burn's backend extension
 //! point ([`backend`]: a `Flex` forward, an `Autodiff<Flex>` forward with its own backward), on
-//! NCHW buffers (no layout conversion per call).
+//! NCHW buffers (no layout conversion per call). Dropout masks come from the model's own
+//! counter-based stream ([`dropout`]), not from burn-flex's process-wide RNG.
 //!
-//! The model calls [`conv2d`], [`group_norm`] and [`batch_norm`]; each takes these kernels on a
+//! The model calls [`conv2d`], [`group_norm`], [`batch_norm`] and [`dropout()`]; each takes these kernels on a
 //! CPU (`flex`) f32 tensor while [`set_kernels`] leaves them on, and burn's own op otherwise
 //! (GPU devices, other dtypes, A/B benchmarks). Same maths, same parameters, same checkpoints:
 //! a burn release that is fast enough replaces them by deleting this module.
@@ -12,19 +13,21 @@
 pub mod alloc;
 pub mod backend;
 pub mod conv;
+pub mod dropout;
 pub mod norm;
 pub mod pool;
 
 pub use alloc::retain_freed_memory;
+pub use dropout::DropoutRng;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use burn::backend::{DType, Dispatch, DispatchDevice};
 use burn::nn::conv::Conv2d;
 use burn::nn::pool::MaxPool2d;
-use burn::nn::{BatchNorm, GroupNorm, PaddingConfig2d};
+use burn::nn::{BatchNorm, Dropout, GroupNorm, PaddingConfig2d};
 use burn::tensor::activation::relu as relu_op;
-use burn::tensor::Tensor;
+use burn::tensor::{Tensor, TensorData};
 
 use backend::KernelOps;
 
@@ -57,7 +60,7 @@ pub fn set_kernels_from_env() -> Result<(), String> {
 }
 
 /// The kernels serve `x` when they are on and `x` is an f32 tensor on the CPU backend.
-fn serves(x: &Tensor<4>) -> bool {
+fn serves<const D: usize>(x: &Tensor<D>) -> bool {
     kernels_enabled()
         && x.dtype() == DType::F32
         && matches!(x.device().inner().as_dispatch(), DispatchDevice::Flex(_))
@@ -109,6 +112,21 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         }
         None => y,
     }
+}
+
+/// `drop.forward(x)` (same rule for when it is active), its mask from `rng` instead of the
+/// process-wide RNG of burn-flex, which burn's op still uses off the kernels.
+pub fn dropout<const D: usize>(drop: &Dropout, x: Tensor<D>, rng: &DropoutRng) -> Tensor<D> {
+    if !drop.training.is_enabled() || !x.device().is_autodiff() || drop.prob == 0.0 {
+        return x;
+    }
+    if !serves(&x) {
+        return drop.forward(x);
+    }
+    let shape = x.shape();
+    let m = dropout::mask(shape.num_elements(), drop.prob, rng.next_key());
+    let m = Tensor::<D>::from_data(TensorData::new(m, shape), &x.device());
+    x * m
 }
 
 /// `pool.forward(x)`: the kernel serves square windows with one stride and one padding, no
