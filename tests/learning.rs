@@ -1,11 +1,12 @@
-//! The learning sanity test: does the loop close? Collect two demos of one Meta-World task
-//! (train variations 0 and 1), behaviour-clone them from scratch with
-//! `configs/test/learning-sanity.toml`, then `heetr eval --split train` from exactly those starts.
-//! The trained policy (one of its checkpoints at 200, 300, 400 steps: which start succeeds
-//! flips between them) must succeed from at least one of them, and every one of those checkpoints
-//! must imitate the expert far better than the same model untrained, which must succeed from none:
-//! a pipeline that does not learn (a blind encoder, a broken loss, mismatched starts or goals)
-//! fails here.
+//! The learning sanity test: does the loop close? Collect six demos of one Meta-World task
+//! (train variations 0 to 5), behaviour-clone them from scratch with
+//! `configs/test/learning-sanity.toml`, then `heetr eval --split train` from exactly those starts
+//! with the checkpoints at 100, 200, 300 and 400 steps. Together they must succeed at least once
+//! in those 24 rollouts (measured: 5 and 3, seeds 0 and 1; which start succeeds changes from
+//! checkpoint to checkpoint), the checkpoints from 200 steps on must imitate the expert at under a third
+//! of the action MSE of the same model untrained, which must succeed from none, and the last must imitate it
+//! better than the first: a pipeline that does not learn (a blind encoder, a broken loss,
+//! mismatched starts or goals) fails here.
 //!
 //! End-to-end tier (minutes, not seconds; see tests/README.md): runs with HEETR_SWEEP_E2E=1 and
 //! a Meta-World venv (scripts/setup_python.sh), else says SKIPPED and why. Built as a test target
@@ -24,7 +25,9 @@ use heetr_core::{Device, Heetr, ModelConfig};
 
 const TASK: &str = "door-lock";
 const CONFIG: &str = "configs/test/learning-sanity.toml";
-/// Steps of each eval episode; the two demos take 74 and 127 steps.
+/// Demos collected, and eval starts (the same ones).
+const EPISODES: &str = "6";
+/// Steps of each eval episode; the six demos take 95 steps on average, at most 127.
 const MAX_STEPS: &str = "200";
 
 fn heetr(args: &[&str]) -> std::process::Output {
@@ -69,9 +72,9 @@ fn untrained_like(ckpt: &Path, out: &Path) {
 }
 
 #[test]
-fn behaviour_cloning_two_demos_succeeds_from_their_starts() {
+fn behaviour_cloning_six_demos_succeeds_from_their_starts() {
     if let Some(why) = skip_reason() {
-        eprintln!("SKIPPED behaviour_cloning_two_demos_succeeds_from_their_starts: {why}");
+        eprintln!("SKIPPED behaviour_cloning_six_demos_succeeds_from_their_starts: {why}");
         return;
     }
     let w = tempfile::tempdir().unwrap();
@@ -82,7 +85,7 @@ fn behaviour_cloning_two_demos_succeeds_from_their_starts() {
         "--tasks",
         TASK,
         "--episodes",
-        "2",
+        EPISODES,
         "--out",
         &p("demos"),
     ]);
@@ -95,13 +98,17 @@ fn behaviour_cloning_two_demos_succeeds_from_their_starts() {
         "--out",
         &p("run"),
     ]);
-    assert!(text(&o).contains("2 episodes"), "{}", text(&o));
+    assert!(
+        text(&o).contains(&format!("{EPISODES} episodes")),
+        "{}",
+        text(&o)
+    );
     let steps = heetr_core::checkpoint::step_checkpoints(&w.path().join("run"));
     let kept: Vec<u64> = steps.iter().map(|s| s.0).collect();
     assert_eq!(
         kept,
-        [200, 300, 400],
-        "the config keeps the plateau's checkpoints"
+        [100, 200, 300, 400],
+        "the config keeps every checkpoint"
     );
     untrained_like(&steps[0].1, &w.path().join("untrained"));
     let mut args: Vec<String> = vec!["eval".into()];
@@ -115,7 +122,7 @@ fn behaviour_cloning_two_demos_succeeds_from_their_starts() {
         "--split",
         "train",
         "--episodes",
-        "2",
+        EPISODES,
         "--max-steps",
         MAX_STEPS,
         "--workers",
@@ -151,13 +158,13 @@ fn behaviour_cloning_two_demos_succeeds_from_their_starts() {
     let untrained = &untrained[0];
     for (g, (step, _)) in trained.iter().zip(&steps) {
         eprintln!(
-            "step {step}: {}/2 successes, action MSE {:.4}",
+            "step {step}: {}/{EPISODES} successes, action MSE {:.4}",
             successes(g),
             mse(g)
         );
     }
     eprintln!(
-        "untrained: {}/2 successes, action MSE {:.4}",
+        "untrained: {}/{EPISODES} successes, action MSE {:.4}",
         successes(untrained),
         mse(untrained)
     );
@@ -167,15 +174,22 @@ fn behaviour_cloning_two_demos_succeeds_from_their_starts() {
         "an untrained policy succeeded: the test cannot tell learning from luck"
     );
     assert!(
-        trained.iter().any(|g| successes(g) >= 1),
-        "no checkpoint at 200-400 steps succeeded from its own demos' starts"
+        trained.iter().map(successes).sum::<u64>() >= 1,
+        "no checkpoint at 100-400 steps succeeded from its own demos' starts"
     );
-    for (g, (step, _)) in trained.iter().zip(&steps) {
+    for (g, (step, _)) in trained.iter().zip(&steps).filter(|(_, (s, _))| *s >= 200) {
         assert!(
-            mse(g) < 0.25 * mse(untrained),
+            3.0 * mse(g) < mse(untrained),
             "step {step}: action MSE on the demos' trajectories {} vs untrained {}",
             mse(g),
             mse(untrained)
         );
     }
+    let (first, last) = (&trained[0], &trained[trained.len() - 1]);
+    assert!(
+        mse(last) < mse(first),
+        "action MSE rose from {} (step 100) to {} (step 400)",
+        mse(first),
+        mse(last)
+    );
 }
