@@ -1,12 +1,12 @@
-//! The learning sanity test: does the loop close? Collect six demos of one Meta-World task
-//! (train variations 0 to 5), behaviour-clone them from scratch with
-//! `configs/test/learning-sanity.toml`, then `heetr eval --split train` from exactly those starts
-//! with the checkpoints at 100, 200, 300 and 400 steps. Together they must succeed at least once
-//! in those 24 rollouts (measured: 5 and 3, seeds 0 and 1; which start succeeds changes from
-//! checkpoint to checkpoint), the checkpoints from 200 steps on must imitate the expert at under a third
-//! of the action MSE of the same model untrained, which must succeed from none, and the last must imitate it
-//! better than the first: a pipeline that does not learn (a blind encoder, a broken loss,
-//! mismatched starts or goals) fails here.
+//! The learning sanity test: does the loop close? Collect six demos of one Meta-World task (train
+//! variations 0 to 5), behaviour-clone them from scratch with `configs/test/learning-sanity.toml`,
+//! then `heetr eval --split train` from exactly those starts with the checkpoints at 100, 200, 300
+//! and 400 steps. Together they must succeed at least once in those 24 rollouts (measured: 5 and 3,
+//! seeds 0 and 1; which start succeeds changes from checkpoint to checkpoint), the checkpoints from
+//! 200 steps on must imitate the expert at under a third of the action MSE of the same model
+//! untrained, which must succeed from none, and the last must imitate it better than the first: a
+//! pipeline that does not learn (a blind encoder, a broken loss, mismatched starts or goals) fails
+//! here.
 //!
 //! End-to-end tier (minutes, not seconds; see tests/README.md): runs with HEETR_SWEEP_E2E=1 and
 //! a Meta-World venv (scripts/setup_python.sh), else says SKIPPED and why. Built as a test target
