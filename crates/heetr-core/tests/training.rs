@@ -370,7 +370,7 @@ fn dropout_masks_follow_the_models_seed_not_the_process_rng() {
             .unwrap()
     };
     let a = pred(5);
-    dev.seed(99);
+    // Advance the process-wide RNG (not reseed it: the tests beside this one draw from it too).
     let _ = Tensor::<2>::random([64, 64], burn::tensor::Distribution::Default, &dev);
     assert_eq!(a, pred(5), "the same seed, the same masks");
     let b = pred(6);
