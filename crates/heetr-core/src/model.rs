@@ -375,14 +375,14 @@ impl Heetr {
             .embedder
             .ln
             .forward(Tensor::cat(vec![goal_tok, steps], 1));
-        let drop = train.then_some(&self.drop_rng);
-        if let Some(rng) = drop {
+        let drop_rng = train.then_some(&self.drop_rng);
+        if let Some(rng) = drop_rng {
             x = kernels::dropout(&self.embedder.drop, x, rng);
         }
         let n = 1 + w * s;
         let y = self
             .gpt
-            .forward(x, attention_mask(d.valid, b, w, s, &dev), drop);
+            .forward(x, attention_mask(d.valid, b, w, s, &dev), drop_rng);
 
         let y = y.narrow(1, 1, w * s).reshape([b, w, s, h]);
         let at_obs = y.clone().narrow(2, nc, 1).reshape([b, w, h]);

@@ -35,7 +35,12 @@ pub struct Attention {
 
 impl Attention {
     /// `mask`: [B, heads, N, N], true = blocked (future or padded key).
-    fn forward(&self, x: Tensor<3>, mask: Tensor<4, Bool>, drop: Option<&DropoutRng>) -> Tensor<3> {
+    fn forward(
+        &self,
+        x: Tensor<3>,
+        mask: Tensor<4, Bool>,
+        drop_rng: Option<&DropoutRng>,
+    ) -> Tensor<3> {
         let [b, n, h] = x.dims();
         let (nh, dh) = (self.heads, h / self.heads);
         // [B, N, 3, nh, dh] -> [3, B, nh, N, dh]
@@ -51,7 +56,7 @@ impl Attention {
             .mul_scalar(1.0 / (dh as f64).sqrt());
         let scores = scores.mask_fill(mask, f32::NEG_INFINITY);
         let mut att = softmax(scores, 3);
-        if let Some(rng) = drop {
+        if let Some(rng) = drop_rng {
             att = kernels::dropout(&self.attn_drop, att, rng);
         }
         let y = att.matmul(v).swap_dims(1, 2).reshape([b, n, h]);
@@ -79,12 +84,19 @@ pub struct Block {
 }
 
 impl Block {
-    fn forward(&self, x: Tensor<3>, mask: Tensor<4, Bool>, rng: Option<&DropoutRng>) -> Tensor<3> {
-        let drop = |t: Tensor<3>| match rng {
+    fn forward(
+        &self,
+        x: Tensor<3>,
+        mask: Tensor<4, Bool>,
+        drop_rng: Option<&DropoutRng>,
+    ) -> Tensor<3> {
+        let drop = |t: Tensor<3>| match drop_rng {
             Some(rng) => kernels::dropout(&self.drop, t, rng),
             None => t,
         };
-        let a = self.attn.forward(self.ln1.forward(x.clone()), mask, rng);
+        let a = self
+            .attn
+            .forward(self.ln1.forward(x.clone()), mask, drop_rng);
         let x = x + drop(a);
         let m = self.fc.forward(self.ln2.forward(x.clone()));
         let m = if self.gelu { gelu(m) } else { relu(m) };
@@ -127,20 +139,20 @@ impl Gpt {
         }
     }
 
-    /// `x`: [B, N, H]; `mask`: [B, N, N] true = blocked. Returns [B, N, H]. `drop`: dropout with
-    /// masks from this stream (training), none when `None`.
+    /// `x`: [B, N, H]; `mask`: [B, N, N] true = blocked. Returns [B, N, H]. `drop_rng`: dropout
+    /// with masks from this stream (training), none when `None`.
     pub fn forward(
         &self,
         x: Tensor<3>,
         mask: Tensor<3, Bool>,
-        drop: Option<&DropoutRng>,
+        drop_rng: Option<&DropoutRng>,
     ) -> Tensor<3> {
         let [b, n, _] = x.dims();
         let heads = self.blocks.first().map_or(1, |bl| bl.attn.heads);
         let mask = mask.unsqueeze_dim::<4>(1).expand([b, heads, n, n]);
         let mut x = x;
         for blk in &self.blocks {
-            x = blk.forward(x, mask.clone(), drop);
+            x = blk.forward(x, mask.clone(), drop_rng);
         }
         self.ln_f.forward(x)
     }

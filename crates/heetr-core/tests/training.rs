@@ -355,6 +355,7 @@ fn resumed_optimizer_continues_like_the_original() {
 /// forward whatever the process-wide RNG did in between, another seed gives another one.
 #[test]
 fn dropout_masks_follow_the_models_seed_not_the_process_rng() {
+    // Crop = image: the crops' own stream is not reseeded between the forwards compared.
     let mut cfg = tiny_config();
     (cfg.crop_size, cfg.dropout, cfg.embedding_dropout) = (cfg.image_size, 0.3, 0.2);
     let dev = ad();

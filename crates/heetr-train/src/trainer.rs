@@ -666,8 +666,9 @@ fn train_step(
     let input = data::to_input(src, batch, model_cfg)?;
     let t1 = Instant::now();
     model.seed_crops(crop_seed(t.seed, step));
-    model.seed_dropout(dropout_seed(t.seed, step));
-    dev.seed(dropout_seed(t.seed, step)); // burn's dropout on devices the kernels do not serve
+    let drop_seed = dropout_seed(t.seed, step);
+    model.seed_dropout(drop_seed);
+    dev.seed(drop_seed); // burn's dropout on devices the kernels do not serve
     let feats = images.train_features(&model, d, &input, &ids, crop_seed(t.seed, step));
     let out = model.forward_features(&feats, StepData::from(&input), true);
     let l = losses(&out, &input, src.weights, t.stop_grad);

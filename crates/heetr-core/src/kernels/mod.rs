@@ -5,9 +5,9 @@
 //! NCHW buffers (no layout conversion per call). Dropout masks come from the model's own
 //! counter-based stream ([`dropout`]), not from burn-flex's process-wide RNG.
 //!
-//! The model calls [`conv2d`], [`group_norm`], [`batch_norm`] and [`dropout()`]; each takes these kernels on a
-//! CPU (`flex`) f32 tensor while [`set_kernels`] leaves them on, and burn's own op otherwise
-//! (GPU devices, other dtypes, A/B benchmarks). Same maths, same parameters, same checkpoints:
+//! The model calls [`conv2d`], [`group_norm`], [`batch_norm`] and [`dropout()`]; each takes
+//! these kernels on a CPU (`flex`) f32 tensor while [`set_kernels`] leaves them on, and burn's
+//! own op otherwise (GPU devices, other dtypes, A/B benchmarks). Same maths, same parameters, same checkpoints:
 //! a burn release that is fast enough replaces them by deleting this module.
 
 pub mod alloc;
