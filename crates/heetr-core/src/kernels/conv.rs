@@ -1,8 +1,11 @@
 //! 2-D convolution on NCHW `f32` slices as batch-folded GEMMs: forward `Y = W · cols(x)`,
-//! weight gradient `dW = dY · cols(x)ᵀ`, input gradient `col2im(Wᵀ · dY)`. One GEMM per chunk of
-//! images (as many as keep the im2col matrix under [`COLS_LIMIT`]), so the weight is packed
-//! once per chunk instead of once per image (burn-flex's per-image loop), and no layout
-//! conversion: inputs and outputs stay NCHW.
+//! weight gradient `dW = dY · cols(x)ᵀ`, input gradient `col2im(Wᵀ · dY)`, or at stride 1 the
+//! convolution of `dY` with the flipped weight. Where the CPU has AVX2 and FMA and the batch has
+//! enough output pixels, the forward (and so the stride-1 input gradient) and the weight gradient
+//! run as implicit GEMMs ([`super::conv_avx2`]); elsewhere, one `gemm`-crate GEMM per chunk of
+//! images (as many as keep the im2col matrix under [`COLS_LIMIT`]), so the weight is packed once
+//! per chunk instead of once per image (burn-flex's per-image loop). No layout conversion:
+//! inputs and outputs stay NCHW.
 
 use std::cell::RefCell;
 
@@ -65,7 +68,7 @@ thread_local! {
 
 /// Runs `f` on three scratch buffers of the given lengths (this thread's pool; fresh ones when
 /// the pool is already in use further up the stack).
-fn with_scratch<R>(lens: [usize; 3], f: impl FnOnce([&mut [f32]; 3]) -> R) -> R {
+pub(crate) fn with_scratch<R>(lens: [usize; 3], f: impl FnOnce([&mut [f32]; 3]) -> R) -> R {
     let taken = SCRATCH.with(|s| s.try_borrow_mut().map(|mut s| std::mem::take(&mut *s)).ok());
     let mut bufs = taken.unwrap_or_default();
     for (v, &len) in bufs.iter_mut().zip(&lens) {
@@ -140,7 +143,7 @@ fn matmul(
 /// The padded input side and, per output pixel, its top-left tap's offset in a padded plane:
 /// tap `(ky, kx)` of output pixel `p` reads padded index `ky * wp + kx + base[p]`, so im2col and
 /// col2im are branch-free gathers and scatters, whatever the map size.
-fn taps(s: &ConvShape) -> (usize, usize, Vec<usize>) {
+pub(crate) fn taps(s: &ConvShape) -> (usize, usize, Vec<usize>) {
     let (ho, wo) = s.out_hw();
     let (hp, wp) = (s.h + 2 * s.pad, s.w + 2 * s.pad);
     let base = (0..ho * wo)
@@ -150,7 +153,7 @@ fn taps(s: &ConvShape) -> (usize, usize, Vec<usize>) {
 }
 
 /// Images `b0..b0+nb` of `x`, zero-padded by `s.pad` on every side, into `xp`.
-fn pad_into(x: &[f32], s: &ConvShape, b0: usize, nb: usize, xp: &mut [f32]) {
+pub(crate) fn pad_into(x: &[f32], s: &ConvShape, b0: usize, nb: usize, xp: &mut [f32]) {
     let (hp, wp, p) = (s.h + 2 * s.pad, s.w + 2 * s.pad, s.pad);
     let hw_in = s.h * s.w;
     xp[..nb * s.c * hp * wp]
@@ -254,7 +257,20 @@ fn from_gemm_layout(g: &[f32], s: &ConvShape, b0: usize, nb: usize, y: &mut [f32
 }
 
 /// Forward: `x` `[n, c, h, w]`, `weight` `[o, c, k, k]` -> `[n, o, ho, wo]`.
+/// Runs the implicit GEMM of [`super::conv_avx2`] where the CPU has AVX2 and FMA and the batch
+/// has enough output pixels, the im2col path otherwise.
 pub fn forward(x: &[f32], weight: &[f32], s: &ConvShape) -> Vec<f32> {
+    #[cfg(target_arch = "x86_64")]
+    if super::conv_avx2::available()
+        && s.n * s.out_hw().0 * s.out_hw().1 >= super::conv_avx2::MIN_PIXELS
+    {
+        return super::conv_avx2::forward(x, weight, s);
+    }
+    forward_im2col(x, weight, s)
+}
+
+/// Forward through an im2col matrix and the `gemm` crate (any CPU).
+pub fn forward_im2col(x: &[f32], weight: &[f32], s: &ConvShape) -> Vec<f32> {
     forward_chunked(x, weight, s, s.chunk(COLS_LIMIT))
 }
 
@@ -296,7 +312,84 @@ pub fn backward(
     need_dx: bool,
     need_dw: bool,
 ) -> Grads {
+    // dX as a convolution of dY, and dW, by the implicit GEMM where it runs.
+    let dx_conv = transposed(s).filter(|t| need_dx && fast_forward(t));
+    let dw_fast = need_dw.then(|| fast_weight_grad(x, dy, s)).flatten();
+    let slow = (need_dx && dx_conv.is_none(), need_dw && dw_fast.is_none());
+    let (dx, dw) = if slow.0 || slow.1 {
+        backward_chunked(x, weight, dy, s, slow, s.chunk(COLS_LIMIT))
+    } else {
+        (None, None)
+    };
+    let dx = dx.or_else(|| dx_conv.map(|t| forward(dy, &flipped(weight, s), &t)));
+    (dx, dw.or(dw_fast))
+}
+
+/// dW by [`super::conv_avx2`] when [`forward`] would take it for this shape.
+fn fast_weight_grad(x: &[f32], dy: &[f32], s: &ConvShape) -> Option<Vec<f32>> {
+    #[cfg(target_arch = "x86_64")]
+    if fast_forward(s) {
+        return Some(super::conv_avx2::backward_weight(x, dy, s));
+    }
+    let _ = (x, dy, s);
+    None
+}
+
+/// Gradients through im2col/col2im and the `gemm` crate (any CPU).
+pub fn backward_im2col(
+    x: &[f32],
+    weight: &[f32],
+    dy: &[f32],
+    s: &ConvShape,
+    need_dx: bool,
+    need_dw: bool,
+) -> Grads {
     backward_chunked(x, weight, dy, s, (need_dx, need_dw), s.chunk(COLS_LIMIT))
+}
+
+/// Whether [`forward`] takes the implicit GEMM for this shape.
+fn fast_forward(s: &ConvShape) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let (ho, wo) = s.out_hw();
+        super::conv_avx2::available() && s.n * ho * wo >= super::conv_avx2::MIN_PIXELS
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// At stride 1 the input gradient is itself a convolution: `dY` (padded by `k - 1 - pad`)
+/// against the weight flipped in space with its channel axes swapped. Its shape, when the
+/// padding allows (`pad <= k - 1`).
+fn transposed(s: &ConvShape) -> Option<ConvShape> {
+    let (ho, wo) = s.out_hw();
+    (s.stride == 1 && s.pad < s.k).then_some(ConvShape {
+        n: s.n,
+        c: s.o,
+        h: ho,
+        w: wo,
+        o: s.c,
+        k: s.k,
+        stride: 1,
+        pad: s.k - 1 - s.pad,
+    })
+}
+
+/// `[o, c, ky, kx]` -> `[c, o, k-1-ky, k-1-kx]`.
+fn flipped(w: &[f32], s: &ConvShape) -> Vec<f32> {
+    let kk = s.k * s.k;
+    let mut out = vec![0f32; w.len()];
+    out.par_chunks_mut(s.o * kk)
+        .enumerate()
+        .for_each(|(c, dst)| {
+            for o in 0..s.o {
+                let src = &w[(o * s.c + c) * kk..][..kk];
+                for (t, v) in dst[o * kk..][..kk].iter_mut().enumerate() {
+                    *v = src[kk - 1 - t];
+                }
+            }
+        });
+    out
 }
 
 type Grads = (Option<Vec<f32>>, Option<Vec<f32>>);
@@ -354,10 +447,10 @@ fn backward_chunked(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn rand(seed: &mut u64, len: usize) -> Vec<f32> {
+    pub(crate) fn rand(seed: &mut u64, len: usize) -> Vec<f32> {
         (0..len)
             .map(|_| {
                 *seed ^= *seed << 13;
@@ -369,7 +462,7 @@ mod tests {
     }
 
     /// Direct 7-loop convolution in f64.
-    fn reference(x: &[f32], w: &[f32], s: &ConvShape) -> Vec<f64> {
+    pub(crate) fn reference(x: &[f32], w: &[f32], s: &ConvShape) -> Vec<f64> {
         let (ho, wo) = s.out_hw();
         let mut y = vec![0f64; s.n * s.o * ho * wo];
         for b in 0..s.n {
@@ -403,7 +496,7 @@ mod tests {
         y
     }
 
-    const SHAPES: [ConvShape; 5] = [
+    pub(crate) const SHAPES: [ConvShape; 5] = [
         ConvShape {
             n: 2,
             c: 3,
@@ -489,6 +582,44 @@ mod tests {
             let want: f64 = dy.iter().zip(&y).map(|(p, q)| *p as f64 * q).sum();
             assert!((dot(&dx.unwrap(), &x) - want).abs() < 1e-3, "{s:?} dx");
             assert!((dot(&dw.unwrap(), &w) - want).abs() < 1e-3, "{s:?} dw");
+        }
+    }
+
+    /// The stride-1 input gradient taken as a convolution of `dY` (the implicit GEMM, when the
+    /// CPU runs it) equals col2im's, for each padding that path takes (none, same, full).
+    #[test]
+    fn stride_one_input_gradient_as_a_convolution_equals_col2im() {
+        let mut seed = 13;
+        for (c, h, o, k, pad) in [
+            (5, 11, 7, 3, 1),
+            (4, 12, 9, 3, 0),
+            (6, 10, 8, 1, 0),
+            (3, 13, 5, 5, 2),
+        ] {
+            let s = ConvShape {
+                n: 3,
+                c,
+                h,
+                w: h - 1,
+                o,
+                k,
+                stride: 1,
+                pad,
+            };
+            let t = transposed(&s).unwrap();
+            assert_eq!((t.out_hw(), t.c, t.o), ((s.h, s.w), s.o, s.c));
+            let x = rand(&mut seed, s.n * s.c * s.h * s.w);
+            let w = rand(&mut seed, s.o * s.c * k * k);
+            let (ho, wo) = s.out_hw();
+            let dy = rand(&mut seed, s.n * s.o * ho * wo);
+            let (dx, dw) = backward(&x, &w, &dy, &s, true, true);
+            let (dx0, dw0) = backward_im2col(&x, &w, &dy, &s, true, true);
+            for (a, b) in dx.unwrap().iter().zip(dx0.unwrap()) {
+                assert!((a - b).abs() < 1e-4, "{s:?}: {a} vs {b}");
+            }
+            for (a, b) in dw.unwrap().iter().zip(dw0.unwrap()) {
+                assert!((a - b).abs() < 1e-4, "{s:?}: {a} vs {b}");
+            }
         }
     }
 

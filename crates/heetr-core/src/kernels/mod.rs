@@ -1,5 +1,6 @@
 //! HEETR's CPU kernels for what the image encoder spends its time on: conv2d forward and both
-//! backward passes as batch-folded GEMMs ([`conv`]), GroupNorm and BatchNorm fused with the ReLU
+//! backward passes as batch-folded GEMMs ([`conv`]; on x86-64 with AVX2 an implicit GEMM that
+//! never builds the im2col matrix, [`conv_avx2`]), GroupNorm and BatchNorm fused with the ReLU
 //! that follows them, forward and backward ([`norm`]). They run behind burn's backend extension
 //! point ([`backend`]: a `Flex` forward, an `Autodiff<Flex>` forward with its own backward), on
 //! NCHW buffers (no layout conversion per call). Dropout masks come from the model's own
@@ -13,6 +14,8 @@
 pub mod alloc;
 pub mod backend;
 pub mod conv;
+#[cfg(target_arch = "x86_64")]
+pub mod conv_avx2;
 pub mod dropout;
 pub mod norm;
 pub mod pool;
@@ -275,6 +278,9 @@ mod tests {
             (2, 2, 3, 9, 11, 7, 2, 3, false, false),
             (1, 5, 2, 3, 3, 3, 1, 1, true, true),
             (2, 3, 8, 13, 13, 3, 2, 1, false, false),
+            // enough output pixels for the implicit GEMM (conv_avx2), stride 1 and 2
+            (3, 5, 7, 12, 10, 3, 1, 1, false, true),
+            (2, 3, 16, 20, 18, 3, 2, 1, true, true),
         ] {
             let conv = Conv2dConfig::new([c, o], [k, k])
                 .with_stride([s, s])

@@ -1,0 +1,561 @@
+//! Conv2d forward and weight gradient as implicit GEMMs on x86-64 AVX2 + FMA, with no im2col
+//! matrix: `Y[o, p] = Σ_r W[o, r] · X̃[r, p]` and `dW[o, r] = Σ_p dY[o, p] · X̃[r, p]`. Each
+//! thread packs a small block of `X̃` (a few hundred taps × pixels, L2-sized) straight from the
+//! zero-padded batch ([`Gather`]; at stride 1, whole runs of a row at a time) and multiplies it
+//! with a 6x16 register-tile microkernel; the weight is packed once per call for the whole batch.
+//! The im2col path pays a memory pass to write the matrix and the GEMM another to pack it, and
+//! the `gemm` crate runs the 64-channel shapes (the stem, layer 1) at half its speed on larger
+//! ones; this path does neither (docs/BENCHMARKS.md, the conv probe).
+
+use std::arch::x86_64::*;
+
+use rayon::prelude::*;
+
+use super::conv::{pad_into, taps, with_scratch, ConvShape};
+
+/// Output channels per register tile (rows, broadcast from the packed weight).
+const MR: usize = 6;
+/// Output pixels per register tile (columns, two 8-float vectors).
+const NR: usize = 16;
+/// Most taps per packed block: a block of `KC x NR` floats (16 KiB) stays in L1.
+const KC: usize = 256;
+/// Pixel tiles per packed block: `KC x NR x TILES` floats (192 KiB) stay in L2.
+const TILES: usize = 12;
+
+/// Fewest output pixels (over the batch) this path takes: below it, packing the whole weight
+/// costs more than the multiply saves (one 3x3 image of the last ResNet stage: 9 pixels), and
+/// the im2col path runs.
+pub const MIN_PIXELS: usize = 8 * NR;
+
+/// Whether this CPU runs the kernel (checked once; otherwise the im2col path runs).
+pub fn available() -> bool {
+    use std::sync::OnceLock;
+    static YES: OnceLock<bool> = OnceLock::new();
+    *YES.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+}
+
+/// A raw pointer that tasks writing disjoint columns of one buffer may share.
+#[derive(Clone, Copy)]
+struct Out(*mut f32);
+// SAFETY: every task writes only its own columns (pixel tiles) of the buffer.
+unsafe impl Send for Out {}
+unsafe impl Sync for Out {}
+
+/// The weight `[o, kd]` packed per tap block and row tile: block `q` (taps `q*kc..`) holds
+/// `ceil(o/MR)` panels of `[kc][MR]`, rows past `o` zero.
+fn pack_weight(w: &[f32], o: usize, kd: usize, kc: usize) -> Vec<f32> {
+    let mt = o.div_ceil(MR);
+    let mut out = vec![0f32; mt * MR * kd];
+    // Panel p = (block q, row tile i) starts at q * mt * MR * kc + i * MR * kq.
+    let mut panels: Vec<(usize, usize, &mut [f32])> = Vec::with_capacity(mt * kd.div_ceil(kc));
+    let mut rest = &mut out[..];
+    for r0 in (0..kd).step_by(kc) {
+        let kq = kc.min(kd - r0);
+        for i in 0..mt {
+            let (panel, tail) = rest.split_at_mut(kq * MR);
+            panels.push((r0, i, panel));
+            rest = tail;
+        }
+    }
+    panels.into_par_iter().for_each(|(r0, i, panel)| {
+        let kq = panel.len() / MR;
+        for m in 0..MR.min(o - i * MR) {
+            let row = &w[(i * MR + m) * kd + r0..][..kq];
+            for (r, &v) in row.iter().enumerate() {
+                panel[r * MR + m] = v;
+            }
+        }
+    });
+    out
+}
+
+/// `c[MR][NR]` (row stride `ldc`) `=` (or `+=` when `acc`) `a[kc][MR] · b[kc][NR]`.
+///
+/// # Safety
+/// AVX2 and FMA must be present; `a`, `b` hold `kc` panels; `c` has `MR` rows of `NR` floats.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn kernel(kc: usize, a: *const f32, b: *const f32, c: *mut f32, ldc: usize, acc: bool) {
+    let mut t = [[_mm256_setzero_ps(); 2]; MR];
+    let step = |t: &mut [[__m256; 2]; MR], k: usize| {
+        let b0 = _mm256_loadu_ps(b.add(k * NR));
+        let b1 = _mm256_loadu_ps(b.add(k * NR + 8));
+        for (m, row) in t.iter_mut().enumerate() {
+            let am = _mm256_broadcast_ss(&*a.add(k * MR + m));
+            row[0] = _mm256_fmadd_ps(am, b0, row[0]);
+            row[1] = _mm256_fmadd_ps(am, b1, row[1]);
+        }
+    };
+    let mut k = 0;
+    while k + 4 <= kc {
+        step(&mut t, k);
+        step(&mut t, k + 1);
+        step(&mut t, k + 2);
+        step(&mut t, k + 3);
+        k += 4;
+    }
+    while k < kc {
+        step(&mut t, k);
+        k += 1;
+    }
+    for (m, row) in t.iter().enumerate() {
+        let p = c.add(m * ldc);
+        let (mut r0, mut r1) = (row[0], row[1]);
+        if acc {
+            r0 = _mm256_add_ps(r0, _mm256_loadu_ps(p));
+            r1 = _mm256_add_ps(r1, _mm256_loadu_ps(p.add(8)));
+        }
+        _mm256_storeu_ps(p, r0);
+        _mm256_storeu_ps(p.add(8), r1);
+    }
+}
+
+/// Forward: `x` `[n, c, h, w]`, `weight` `[o, c, k, k]` -> `[n, o, ho, wo]`.
+///
+/// # Panics
+/// When [`available`] is false.
+pub fn forward(x: &[f32], weight: &[f32], s: &ConvShape) -> Vec<f32> {
+    assert!(available(), "conv_avx2::forward needs AVX2 and FMA");
+    let (ho, wo) = s.out_hw();
+    let (hw, kd) = (ho * wo, s.c * s.k * s.k);
+    let kc = kd.div_ceil(kd.div_ceil(KC));
+    let a = pack_weight(weight, s.o, kd, kc);
+    let mt = s.o.div_ceil(MR);
+    let ldc = (s.n * hw).div_ceil(NR) * NR;
+    let mut y = vec![0f32; s.n * s.o * hw];
+    with_scratch([mt * MR * ldc, Gather::scratch(s), 0], |[g, xp, _]| {
+        let im = Gather::new(x, s, xp);
+        // Runs only where they are few per tile and the guard zones cover their loads.
+        let runs = (s.stride == 1 && wo >= 8 && s.pad > 0).then(|| runs(&im.poff, ldc / NR));
+        if let Some(runs) = &runs {
+            let far = runs.iter().flat_map(|t| &t.runs[..t.n]).map(|r| r.2).max();
+            assert!(far.unwrap_or(0) + NR + im.roff[kd - 1] <= im.src.len());
+        }
+        assert!(a.len() >= mt * MR * kd);
+        multiply(&im, runs.as_deref(), &a, (mt, kc), g, ldc);
+        y.par_chunks_mut(hw).enumerate().for_each(|(i, dst)| {
+            let (b, o) = (i / s.o, i % s.o);
+            dst.copy_from_slice(&g[o * ldc + b * hw..][..hw]);
+        });
+    });
+    y
+}
+
+/// The batch as the GEMM operand `X̃` without building it: tap `r = (ci, ky, kx)` of output
+/// pixel `j` is `src[roff[r] + poff[j]]`, `src` the zero-padded batch (between two guard zones)
+/// or, without padding, `x` itself.
+struct Gather<'a> {
+    src: &'a [f32],
+    roff: Vec<usize>,
+    poff: Vec<usize>,
+}
+
+impl<'a> Gather<'a> {
+    /// Scratch floats [`Gather::new`] needs for the padded batch.
+    fn scratch(s: &ConvShape) -> usize {
+        let plane = (s.h + 2 * s.pad) * (s.w + 2 * s.pad);
+        if s.pad > 0 {
+            GUARD + s.n * s.c * plane + GUARD
+        } else {
+            0
+        }
+    }
+
+    fn new(x: &'a [f32], s: &ConvShape, xp: &'a mut [f32]) -> Self {
+        let (ho, wo) = s.out_hw();
+        let (hw, kk) = (ho * wo, s.k * s.k);
+        let (hp, wp, base) = taps(s);
+        let plane = hp * wp;
+        let (src, front) = if s.pad > 0 {
+            xp[..GUARD].fill(0.0);
+            xp[GUARD + s.n * s.c * plane..].fill(0.0);
+            pad_into(x, s, 0, s.n, &mut xp[GUARD..]);
+            (&*xp, GUARD)
+        } else {
+            (x, 0)
+        };
+        let roff: Vec<usize> = (0..s.c * kk)
+            .map(|r| (r / kk) * plane + (r % kk / s.k) * wp + r % s.k)
+            .collect();
+        let poff: Vec<usize> = (0..s.n * hw)
+            .map(|j| front + (j / hw) * s.c * plane + base[j % hw])
+            .collect();
+        assert!(roff[roff.len() - 1] + poff[poff.len() - 1] < src.len());
+        Gather { src, roff, poff }
+    }
+}
+
+/// Zero floats before and after the padded batch, so that a run's full 16-float loads stay
+/// inside the buffer.
+const GUARD: usize = NR;
+
+/// One pixel tile as at most three runs of pixels contiguous in the padded batch (a tile spans
+/// at most three output rows when rows have 8 pixels or more): lanes `start..end` of run `i`
+/// read `src[tap + base + lane]`.
+#[derive(Clone, Copy)]
+struct Runs {
+    n: usize,
+    runs: [(usize, usize, usize); 3],
+}
+
+/// The runs of every pixel tile (`None` past the last pixel: zero lanes).
+fn runs(poff: &[usize], n_tiles: usize) -> Vec<Runs> {
+    (0..n_tiles)
+        .map(|t| {
+            let mut r = Runs {
+                n: 0,
+                runs: [(0, 0, 0); 3],
+            };
+            for l in 0..NR.min(poff.len() - t * NR) {
+                let j = t * NR + l;
+                if l == 0 || poff[j] != poff[j - 1] + 1 {
+                    assert!(r.n < 3, "a tile of more than three runs");
+                    r.runs[r.n] = (l, l, poff[j] - l);
+                    r.n += 1;
+                }
+                r.runs[r.n - 1].1 = l + 1;
+            }
+            r
+        })
+        .collect()
+}
+
+/// Packs taps `roff` of one tile given by its runs into `dst` (`[taps][NR]`): per tap and run,
+/// two 8-float loads blended into the lanes the run covers.
+///
+/// # Safety
+/// AVX2 must be present; `base + NR + tap` stays inside `src` for every run and tap.
+#[target_feature(enable = "avx2")]
+unsafe fn pack_runs(src: &[f32], roff: &[usize], tile: &Runs, dst: &mut [f32]) {
+    assert!(dst.len() >= roff.len() * NR);
+    let lane =
+        |l0: i32| _mm256_setr_epi32(l0, l0 + 1, l0 + 2, l0 + 3, l0 + 4, l0 + 5, l0 + 6, l0 + 7);
+    let (lo, hi) = (lane(0), lane(8));
+    let mask = |lanes, (a, b): (usize, usize)| {
+        let ge = _mm256_cmpgt_epi32(lanes, _mm256_set1_epi32(a as i32 - 1));
+        let lt = _mm256_cmpgt_epi32(_mm256_set1_epi32(b as i32), lanes);
+        _mm256_castsi256_ps(_mm256_and_si256(ge, lt))
+    };
+    let mut m = [(_mm256_setzero_ps(), _mm256_setzero_ps(), 0usize); 3];
+    for (slot, &(a, b, base)) in m.iter_mut().zip(&tile.runs[..tile.n]) {
+        *slot = (mask(lo, (a, b)), mask(hi, (a, b)), base);
+    }
+    let (p, d) = (src.as_ptr(), dst.as_mut_ptr());
+    for (r, &ro) in roff.iter().enumerate() {
+        let (mut v0, mut v1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        for &(m0, m1, base) in &m[..tile.n] {
+            let q = p.add(ro + base);
+            v0 = _mm256_blendv_ps(v0, _mm256_loadu_ps(q), m0);
+            v1 = _mm256_blendv_ps(v1, _mm256_loadu_ps(q.add(8)), m1);
+        }
+        _mm256_storeu_ps(d.add(r * NR), v0);
+        _mm256_storeu_ps(d.add(r * NR + 8), v1);
+    }
+}
+
+/// `g[mt*MR, ldc] = A · X̃`: pixel tiles in parallel blocks, each block's taps packed `kc` at a
+/// time and multiplied against every row tile of the packed weight `a`.
+fn multiply(
+    im: &Gather,
+    runs: Option<&[Runs]>,
+    a: &[f32],
+    (mt, kc): (usize, usize),
+    g: &mut [f32],
+    ldc: usize,
+) {
+    let kd = im.roff.len();
+    let n_tiles = ldc / NR;
+    // A multiple of the thread count, so that no thread idles while another runs a last block.
+    let threads = rayon::current_num_threads();
+    let blocks = (n_tiles.div_ceil(TILES).div_ceil(threads) * threads).min(n_tiles);
+    let per = n_tiles.div_ceil(blocks);
+    assert!(g.len() >= mt * MR * ldc);
+    let out = Out(g.as_mut_ptr());
+    (0..n_tiles.div_ceil(per)).into_par_iter().for_each_init(
+        || vec![0f32; kc * NR * per],
+        |bp, blk| {
+            let t0 = blk * per;
+            let nt = per.min(n_tiles - t0);
+            for (q, r0) in (0..kd).step_by(kc).enumerate() {
+                let kq = kc.min(kd - r0);
+                let taps = &im.roff[r0..r0 + kq];
+                match runs {
+                    // SAFETY: `available()` holds; forward checked every run's reach.
+                    Some(runs) => (0..nt).for_each(|t| unsafe {
+                        pack_runs(im.src, taps, &runs[t0 + t], &mut bp[t * kq * NR..]);
+                    }),
+                    None => pack_pixels(im.src, taps, &im.poff, t0, nt, bp),
+                }
+                let ap = &a[q * mt * MR * kc..];
+                for i in 0..mt {
+                    for t in 0..nt {
+                        // SAFETY: `available()` holds; the panels hold kq taps; row tile i and
+                        // pixel tile t0 + t lie inside g and belong to this task alone.
+                        unsafe {
+                            kernel(
+                                kq,
+                                ap[i * MR * kq..].as_ptr(),
+                                bp[t * kq * NR..].as_ptr(),
+                                { out }.0.add(i * MR * ldc + (t0 + t) * NR),
+                                ldc,
+                                q > 0,
+                            );
+                        }
+                    }
+                }
+            }
+        },
+    );
+}
+
+/// Weight gradient `dW[o, r] = Σ_j dY[o, j] · X̃[r, j]` over the batch's output pixels `j`, in
+/// blocks of `KC` pixels: `dY`'s rows are the broadcast panel, the taps the vector panel. Tasks
+/// own disjoint tap tiles of `dW` and sum the pixel blocks in order, so the result is the same
+/// for any thread count.
+///
+/// # Panics
+/// When [`available`] is false.
+pub fn backward_weight(x: &[f32], dy: &[f32], s: &ConvShape) -> Vec<f32> {
+    assert!(available(), "conv_avx2::backward_weight needs AVX2 and FMA");
+    let (ho, wo) = s.out_hw();
+    let (hw, kd) = (ho * wo, s.c * s.k * s.k);
+    let n_px = s.n * hw;
+    let (mt, ut) = (s.o.div_ceil(MR), kd.div_ceil(NR));
+    let ldc = ut * NR;
+    let mut dw = vec![0f32; s.o * kd];
+    with_scratch([mt * MR * ldc, Gather::scratch(s), 0], |[g, xp, _]| {
+        let im = Gather::new(x, s, xp);
+        // Pixel j of output channel o is dy[doff[j] + o * hw].
+        let doff: Vec<usize> = (0..n_px).map(|j| (j / hw) * s.o * hw + j % hw).collect();
+        assert!(g.len() >= mt * MR * ldc && doff[n_px - 1] + (s.o - 1) * hw < dy.len());
+        let out = Out(g.as_mut_ptr());
+        let threads = rayon::current_num_threads();
+        let per = ut.div_ceil(threads.min(ut));
+        (0..ut.div_ceil(per)).into_par_iter().for_each_init(
+            || (vec![0f32; mt * MR * KC], vec![0f32; per * NR * KC]),
+            |(ap, bp), task| {
+                let u0 = task * per;
+                let nu = per.min(ut - u0);
+                for (q, j0) in (0..n_px).step_by(KC).enumerate() {
+                    let kq = KC.min(n_px - j0);
+                    pack_rows(dy, &doff[j0..j0 + kq], (s.o, hw), mt, ap);
+                    pack_taps(im.src, &im.roff, &im.poff[j0..j0 + kq], (u0, nu), bp);
+                    for c0 in (0..nu).step_by(TILES) {
+                        for i in 0..mt {
+                            for u in c0..nu.min(c0 + TILES) {
+                                // SAFETY: `available()` holds; both panels hold kq pixels; row
+                                // tile i and tap tile u0 + u lie inside g, this task's alone.
+                                unsafe {
+                                    kernel(
+                                        kq,
+                                        ap[i * MR * kq..].as_ptr(),
+                                        bp[u * kq * NR..].as_ptr(),
+                                        { out }.0.add(i * MR * ldc + (u0 + u) * NR),
+                                        ldc,
+                                        q > 0,
+                                    );
+                                }
+                            }
+                        }
+                    }
+                }
+            },
+        );
+        dw.par_chunks_mut(kd)
+            .enumerate()
+            .for_each(|(o, row)| row.copy_from_slice(&g[o * ldc..][..kd]));
+    });
+    dw
+}
+
+/// Packs `dY`'s output channels at pixels `doff` into `mt` panels of `[pixels][MR]` (channels
+/// past `o` zero).
+fn pack_rows(dy: &[f32], doff: &[usize], (o, hw): (usize, usize), mt: usize, ap: &mut [f32]) {
+    let kq = doff.len();
+    for (i, panel) in ap[..mt * MR * kq].chunks_exact_mut(MR * kq).enumerate() {
+        let rows = MR.min(o - i * MR);
+        for (dst, &d) in panel.chunks_exact_mut(MR).zip(doff) {
+            for (m, v) in dst.iter_mut().enumerate() {
+                *v = if m < rows {
+                    dy[d + (i * MR + m) * hw]
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+}
+
+/// Packs tap tiles `u0..u0+nu` at pixels `poff` into `nu` panels of `[pixels][NR]` (taps past
+/// the last zero).
+fn pack_taps(
+    src: &[f32],
+    roff: &[usize],
+    poff: &[usize],
+    (u0, nu): (usize, usize),
+    bp: &mut [f32],
+) {
+    let kq = poff.len();
+    for u in 0..nu {
+        let taps = &roff[(u0 + u) * NR..roff.len().min((u0 + u + 1) * NR)];
+        let panel = &mut bp[u * kq * NR..][..kq * NR];
+        for (dst, &p) in panel.chunks_exact_mut(NR).zip(poff) {
+            let s = &src[p..];
+            for (d, &r) in dst.iter_mut().zip(taps) {
+                *d = s[r];
+            }
+            dst[taps.len()..].fill(0.0);
+        }
+    }
+}
+
+/// Packs taps `roff` of pixel tiles `t0..t0+nt` into `bp` as `nt` panels of `[taps][NR]`,
+/// zero past the last pixel.
+fn pack_pixels(src: &[f32], roff: &[usize], poff: &[usize], t0: usize, nt: usize, bp: &mut [f32]) {
+    let kq = roff.len();
+    for t in 0..nt {
+        let j0 = (t0 + t) * NR;
+        let px = &poff[j0..poff.len().min(j0 + NR)];
+        let panel = &mut bp[t * kq * NR..][..kq * NR];
+        for (dst, &ro) in panel.chunks_exact_mut(NR).zip(roff) {
+            let s = &src[ro..];
+            for (d, &p) in dst.iter_mut().zip(px) {
+                *d = s[p];
+            }
+            dst[px.len()..].fill(0.0);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::conv::tests::{rand, reference, SHAPES};
+
+    /// Shapes past every edge of the tiling: output channels not a multiple of `MR`, pixels not a
+    /// multiple of `NR` or of a block, taps over several `KC` blocks (uneven), no padding, stride
+    /// 2, 7x7, a single pixel, rows of 8 and of 19 pixels (the stride-1 runs).
+    const EDGES: [ConvShape; 5] = [
+        ConvShape {
+            n: 3,
+            c: 40,
+            h: 9,
+            w: 7,
+            o: 13,
+            k: 3,
+            stride: 1,
+            pad: 1,
+        },
+        ConvShape {
+            n: 2,
+            c: 3,
+            h: 23,
+            w: 21,
+            o: 64,
+            k: 7,
+            stride: 2,
+            pad: 3,
+        },
+        ConvShape {
+            n: 5,
+            c: 70,
+            h: 6,
+            w: 6,
+            o: 7,
+            k: 1,
+            stride: 2,
+            pad: 0,
+        },
+        ConvShape {
+            n: 1,
+            c: 64,
+            h: 19,
+            w: 19,
+            o: 65,
+            k: 3,
+            stride: 1,
+            pad: 1,
+        },
+        // rows of 8 pixels (three runs to a tile), 216 pixels (a half tile at the end)
+        ConvShape {
+            n: 3,
+            c: 5,
+            h: 9,
+            w: 8,
+            o: 7,
+            k: 3,
+            stride: 1,
+            pad: 1,
+        },
+    ];
+
+    #[test]
+    fn forward_equals_the_direct_convolution() {
+        if !available() {
+            eprintln!("no AVX2/FMA on this CPU: conv_avx2 not run");
+            return;
+        }
+        let mut seed = 5;
+        for s in SHAPES.iter().chain(&EDGES) {
+            let x = rand(&mut seed, s.n * s.c * s.h * s.w);
+            let w = rand(&mut seed, s.o * s.c * s.k * s.k);
+            let y = forward(&x, &w, s);
+            let want = reference(&x, &w, s);
+            assert_eq!(y.len(), want.len(), "{s:?}");
+            for (a, b) in y.iter().zip(want) {
+                assert!((*a as f64 - b).abs() < 1e-3, "{s:?}: {a} vs {b}");
+            }
+        }
+    }
+
+    /// dW against the adjoint identity `<dW, W> = <dY, conv(x, W)>` with the direct convolution.
+    #[test]
+    fn weight_gradient_is_the_adjoint_of_the_forward() {
+        if !available() {
+            return;
+        }
+        let mut seed = 21;
+        for s in SHAPES.iter().chain(&EDGES) {
+            let x = rand(&mut seed, s.n * s.c * s.h * s.w);
+            let w = rand(&mut seed, s.o * s.c * s.k * s.k);
+            let y = reference(&x, &w, s);
+            let dy = rand(&mut seed, y.len());
+            let dw = backward_weight(&x, &dy, s);
+            let got: f64 = dw.iter().zip(&w).map(|(a, b)| *a as f64 * *b as f64).sum();
+            let want: f64 = dy.iter().zip(&y).map(|(a, b)| *a as f64 * b).sum();
+            assert!(
+                (got - want).abs() < 1e-3 * want.abs().max(1.0),
+                "{s:?}: {got} vs {want}"
+            );
+            // and element by element against the im2col path's GEMM
+            let (_, dw0) = crate::kernels::conv::backward_im2col(&x, &w, &dy, s, false, true);
+            for (a, b) in dw.iter().zip(dw0.unwrap()) {
+                assert!((a - b).abs() < 1e-3, "{s:?}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn one_thread_and_two_give_the_same_numbers() {
+        if !available() {
+            return;
+        }
+        let s = EDGES[0];
+        let mut seed = 9;
+        let x = rand(&mut seed, s.n * s.c * s.h * s.w);
+        let w = rand(&mut seed, s.o * s.c * 9);
+        let pool = |t| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .unwrap()
+        };
+        let one = pool(1).install(|| forward(&x, &w, &s));
+        let two = pool(2).install(|| forward(&x, &w, &s));
+        assert_eq!(one, two);
+        let (ho, wo) = s.out_hw();
+        let dy = rand(&mut seed, s.n * s.o * ho * wo);
+        let one = pool(1).install(|| backward_weight(&x, &dy, &s));
+        let two = pool(2).install(|| backward_weight(&x, &dy, &s));
+        assert_eq!(one, two);
+    }
+}
