@@ -293,8 +293,8 @@ fn multiply(
                         unsafe {
                             kernel(
                                 kq,
-                                ap[i * MR * kq..].as_ptr(),
-                                bp[t * kq * NR..].as_ptr(),
+                                ap[i * MR * kq..][..MR * kq].as_ptr(),
+                                bp[t * kq * NR..][..kq * NR].as_ptr(),
                                 { out }.0.add(i * MR * ldc + (t0 + t) * NR),
                                 ldc,
                                 q > 0,
@@ -347,8 +347,8 @@ pub fn backward_weight(x: &[f32], dy: &[f32], s: &ConvShape) -> Vec<f32> {
                                 unsafe {
                                     kernel(
                                         kq,
-                                        ap[i * MR * kq..].as_ptr(),
-                                        bp[u * kq * NR..].as_ptr(),
+                                        ap[i * MR * kq..][..MR * kq].as_ptr(),
+                                        bp[u * kq * NR..][..kq * NR].as_ptr(),
                                         { out }.0.add(i * MR * ldc + (u0 + u) * NR),
                                         ldc,
                                         q > 0,
