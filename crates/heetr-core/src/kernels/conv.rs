@@ -261,9 +261,7 @@ fn from_gemm_layout(g: &[f32], s: &ConvShape, b0: usize, nb: usize, y: &mut [f32
 /// has enough output pixels, the im2col path otherwise.
 pub fn forward(x: &[f32], weight: &[f32], s: &ConvShape) -> Vec<f32> {
     #[cfg(target_arch = "x86_64")]
-    if super::conv_avx2::available()
-        && s.n * s.out_hw().0 * s.out_hw().1 >= super::conv_avx2::MIN_PIXELS
-    {
+    if fast_forward(s) {
         return super::conv_avx2::forward(x, weight, s);
     }
     forward_im2col(x, weight, s)

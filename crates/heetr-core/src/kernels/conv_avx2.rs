@@ -34,12 +34,38 @@ pub fn available() -> bool {
     *YES.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
 }
 
-/// A raw pointer that tasks writing disjoint columns of one buffer may share.
+/// A buffer that tasks writing disjoint register tiles of it may share (its pointer and length).
 #[derive(Clone, Copy)]
-struct Out(*mut f32);
-// SAFETY: every task writes only its own columns (pixel tiles) of the buffer.
+struct Out(*mut f32, usize);
+// SAFETY: every task writes only its own tiles of the buffer ([`tile`]).
 unsafe impl Send for Out {}
 unsafe impl Sync for Out {}
+
+impl Out {
+    fn new(g: &mut [f32]) -> Self {
+        Out(g.as_mut_ptr(), g.len())
+    }
+}
+
+/// Register tile `(i, j)` of `out` (row stride `ldc`) `=` (or `+=` when `acc`) the row panel
+/// `a` (`[kq][MR]`) times the column panel `b` (`[kq][NR]`), checked against both panels and
+/// the buffer.
+///
+/// # Safety
+/// AVX2 and FMA must be present, and no other task may touch tile `(i, j)` meanwhile.
+unsafe fn tile(a: &[f32], b: &[f32], out: Out, (i, j): (usize, usize), ldc: usize, acc: bool) {
+    let kq = a.len() / MR;
+    assert!(a.len() == kq * MR && b.len() == kq * NR && j * NR + NR <= ldc);
+    assert!((i * MR + MR - 1) * ldc + j * NR + NR <= out.1);
+    kernel(
+        kq,
+        a.as_ptr(),
+        b.as_ptr(),
+        out.0.add(i * MR * ldc + j * NR),
+        ldc,
+        acc,
+    );
+}
 
 /// The weight `[o, kd]` packed per tap block and row tile: block `q` (taps `q*kc..`) holds
 /// `ceil(o/MR)` panels of `[kc][MR]`, rows past `o` zero.
@@ -125,11 +151,7 @@ pub fn forward(x: &[f32], weight: &[f32], s: &ConvShape) -> Vec<f32> {
     with_scratch([mt * MR * ldc, Gather::scratch(s), 0], |[g, xp, _]| {
         let im = Gather::new(x, s, xp);
         // Runs only where they are few per tile and the guard zones cover their loads.
-        let runs = (s.stride == 1 && wo >= 8 && s.pad > 0).then(|| runs(&im.poff, ldc / NR));
-        if let Some(runs) = &runs {
-            let far = runs.iter().flat_map(|t| &t.runs[..t.n]).map(|r| r.2).max();
-            assert!(far.unwrap_or(0) + NR + im.roff[kd - 1] <= im.src.len());
-        }
+        let runs = (s.stride == 1 && wo >= 8 && s.pad > 0).then(|| runs(&im, ldc / NR));
         assert!(a.len() >= mt * MR * kd);
         multiply(&im, runs.as_deref(), &a, (mt, kc), g, ldc);
         y.par_chunks_mut(hw).enumerate().for_each(|(i, dst)| {
@@ -197,9 +219,11 @@ struct Runs {
     runs: [(usize, usize, usize); 3],
 }
 
-/// The runs of every pixel tile (`None` past the last pixel: zero lanes).
-fn runs(poff: &[usize], n_tiles: usize) -> Vec<Runs> {
-    (0..n_tiles)
+/// The runs of every pixel tile (lanes past the last pixel are in no run: zero), checked to
+/// reach no further than `im.src` for every tap (what [`pack_runs`] relies on).
+fn runs(im: &Gather, n_tiles: usize) -> Vec<Runs> {
+    let poff = &im.poff;
+    let tiles: Vec<Runs> = (0..n_tiles)
         .map(|t| {
             let mut r = Runs {
                 n: 0,
@@ -216,7 +240,10 @@ fn runs(poff: &[usize], n_tiles: usize) -> Vec<Runs> {
             }
             r
         })
-        .collect()
+        .collect();
+    let far = tiles.iter().flat_map(|t| &t.runs[..t.n]).map(|r| r.2).max();
+    assert!(far.unwrap_or(0) + NR + im.roff[im.roff.len() - 1] <= im.src.len());
+    tiles
 }
 
 /// Packs taps `roff` of one tile given by its runs into `dst` (`[taps][NR]`): per tap and run,
@@ -268,8 +295,7 @@ fn multiply(
     let threads = rayon::current_num_threads();
     let blocks = (n_tiles.div_ceil(TILES).div_ceil(threads) * threads).min(n_tiles);
     let per = n_tiles.div_ceil(blocks);
-    assert!(g.len() >= mt * MR * ldc);
-    let out = Out(g.as_mut_ptr());
+    let out = Out::new(g);
     (0..n_tiles.div_ceil(per)).into_par_iter().for_each_init(
         || vec![0f32; kc * NR * per],
         |bp, blk| {
@@ -279,7 +305,7 @@ fn multiply(
                 let kq = kc.min(kd - r0);
                 let taps = &im.roff[r0..r0 + kq];
                 match runs {
-                    // SAFETY: `available()` holds; forward checked every run's reach.
+                    // SAFETY: `available()` holds; `runs` checked every run's reach.
                     Some(runs) => (0..nt).for_each(|t| unsafe {
                         pack_runs(im.src, taps, &runs[t0 + t], &mut bp[t * kq * NR..]);
                     }),
@@ -288,18 +314,9 @@ fn multiply(
                 let ap = &a[q * mt * MR * kc..];
                 for i in 0..mt {
                     for t in 0..nt {
-                        // SAFETY: `available()` holds; the panels hold kq taps; row tile i and
-                        // pixel tile t0 + t lie inside g and belong to this task alone.
-                        unsafe {
-                            kernel(
-                                kq,
-                                ap[i * MR * kq..][..MR * kq].as_ptr(),
-                                bp[t * kq * NR..][..kq * NR].as_ptr(),
-                                { out }.0.add(i * MR * ldc + (t0 + t) * NR),
-                                ldc,
-                                q > 0,
-                            );
-                        }
+                        let (a, b) = (&ap[i * MR * kq..][..MR * kq], &bp[t * kq * NR..][..kq * NR]);
+                        // SAFETY: `available()` holds; pixel tile t0 + t is this task's alone.
+                        unsafe { tile(a, b, out, (i, t0 + t), ldc, q > 0) };
                     }
                 }
             }
@@ -326,8 +343,8 @@ pub fn backward_weight(x: &[f32], dy: &[f32], s: &ConvShape) -> Vec<f32> {
         let im = Gather::new(x, s, xp);
         // Pixel j of output channel o is dy[doff[j] + o * hw].
         let doff: Vec<usize> = (0..n_px).map(|j| (j / hw) * s.o * hw + j % hw).collect();
-        assert!(g.len() >= mt * MR * ldc && doff[n_px - 1] + (s.o - 1) * hw < dy.len());
-        let out = Out(g.as_mut_ptr());
+        assert!(doff[n_px - 1] + (s.o - 1) * hw < dy.len());
+        let out = Out::new(g);
         let threads = rayon::current_num_threads();
         let per = ut.div_ceil(threads.min(ut));
         (0..ut.div_ceil(per)).into_par_iter().for_each_init(
@@ -342,18 +359,10 @@ pub fn backward_weight(x: &[f32], dy: &[f32], s: &ConvShape) -> Vec<f32> {
                     for c0 in (0..nu).step_by(TILES) {
                         for i in 0..mt {
                             for u in c0..nu.min(c0 + TILES) {
-                                // SAFETY: `available()` holds; both panels hold kq pixels; row
-                                // tile i and tap tile u0 + u lie inside g, this task's alone.
-                                unsafe {
-                                    kernel(
-                                        kq,
-                                        ap[i * MR * kq..][..MR * kq].as_ptr(),
-                                        bp[u * kq * NR..][..kq * NR].as_ptr(),
-                                        { out }.0.add(i * MR * ldc + (u0 + u) * NR),
-                                        ldc,
-                                        q > 0,
-                                    );
-                                }
+                                let a = &ap[i * MR * kq..][..MR * kq];
+                                let b = &bp[u * kq * NR..][..kq * NR];
+                                // SAFETY: `available()` holds; tap tile u0 + u is this task's.
+                                unsafe { tile(a, b, out, (i, u0 + u), ldc, q > 0) };
                             }
                         }
                     }
