@@ -6,7 +6,8 @@
 //! cargo run --release -p heetr-core --example bench_train -- train small 16 10
 //! cargo run --release -p heetr-core --example bench_train -- infer paper 30
 //! ```
-//! Arguments: `train <paper|small> <batch> <steps>` or `infer <paper|small> <steps>`.
+//! Arguments: `train <paper|small> <batch> <steps>` or `infer <paper|small> <steps> [cached|uncached]`
+//! (both by default; one alone, for a profile of that mode).
 //! One warm-up step is excluded; the median step time is reported.
 
 use std::time::Instant;
@@ -100,7 +101,13 @@ fn main() {
             let img: Vec<u8> = (0..s).map(|_| r.gen()).collect();
             let imgs: Vec<&[u8]> = cfg.cameras.iter().map(|_| &img[..]).collect();
             let prop = vec![0.1f32; cfg.proprio_dim];
-            for cache in [true, false] {
+            let modes: &[bool] = match args.get(3).map(String::as_str) {
+                None => &[true, false],
+                Some("cached") => &[true],
+                Some("uncached") => &[false],
+                Some(other) => panic!("unknown cache mode {other} (cached|uncached)"),
+            };
+            for &cache in modes {
                 let mut pol = Policy::new(
                     &m,
                     PolicyOptions {

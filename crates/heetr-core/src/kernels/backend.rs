@@ -174,7 +174,14 @@ fn pool_forward(x: &FlexTensor, (k, stride, pad): (usize, usize, usize)) -> (Fle
 
 impl KernelOps for Flex {
     fn heetr_max_pool2d(x: FlexTensor, k: usize, stride: usize, pad: usize) -> FlexTensor {
-        pool_forward(&contiguous(x), (k, stride, pad)).0
+        let x = contiguous(x);
+        let [n, c, h, w] = x.shape().dims();
+        let y = pool::forward_values(f32s(&x), (n * c, h, w), (k, stride, pad));
+        let (ho, wo) = (
+            pool::out_len(h, k, stride, pad),
+            pool::out_len(w, k, stride, pad),
+        );
+        tensor(y, [n, c, ho, wo])
     }
 
     fn heetr_conv2d(x: FlexTensor, weight: FlexTensor, stride: usize, pad: usize) -> FlexTensor {
@@ -211,9 +218,19 @@ impl KernelOps for Flex {
         shift: FlexTensor,
         relu: bool,
     ) -> FlexTensor {
-        let (x, scale, shift) = (contiguous(x), contiguous(scale), contiguous(shift));
+        let (mut x, scale, shift) = (contiguous(x), contiguous(scale), contiguous(shift));
         let (n, c, hw) = nchw(&x);
-        let y = norm::channel_affine(f32s(&x), n, c, hw, f32s(&scale), f32s(&shift), relu);
+        let (scale, shift) = (f32s(&scale), f32s(&shift));
+        // In place when `x` is the conv output it usually is (no other owner, no offset).
+        let whole = x.layout().contiguous_offsets() == Some((0, n * c * hw));
+        if let Some(buf) = x
+            .try_storage_mut::<f32>()
+            .filter(|b| whole && b.len() == n * c * hw)
+        {
+            norm::channel_affine_in_place(buf, (n, c, hw), scale, shift, relu);
+            return x;
+        }
+        let y = norm::channel_affine(f32s(&x), n, c, hw, scale, shift, relu);
         tensor(y, x.shape())
     }
 }

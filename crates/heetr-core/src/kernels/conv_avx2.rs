@@ -2,7 +2,7 @@
 //! matrix: `Y[o, p] = Σ_r W[o, r] · X̃[r, p]` and `dW[o, r] = Σ_p dY[o, p] · X̃[r, p]`. Each
 //! thread packs a small block of `X̃` (a few hundred taps × pixels, L2-sized) straight from the
 //! zero-padded batch ([`Gather`]; at stride 1, whole runs of a row at a time) and multiplies it
-//! with a 6x16 register-tile microkernel; the weight is packed once per call for the whole batch.
+//! with a 6x16 register-tile microkernel that reads the weight in place.
 //! The im2col path pays a memory pass to write the matrix and the GEMM another to pack it, and
 //! the `gemm` crate runs the 64-channel shapes (the stem, layer 1) at half its speed on larger
 //! ones; this path does neither (docs/BENCHMARKS.md, the conv probe).
@@ -11,9 +11,10 @@ use std::arch::x86_64::*;
 
 use rayon::prelude::*;
 
+use super::alloc::par_collect;
 use super::conv::{pad_into, taps, with_scratch, ConvShape};
 
-/// Output channels per register tile (rows, broadcast from the packed weight).
+/// Output channels per register tile (rows, broadcast from the weight).
 const MR: usize = 6;
 /// Output pixels per register tile (columns, two 8-float vectors).
 const NR: usize = 16;
@@ -47,19 +48,26 @@ impl Out {
     }
 }
 
-/// Register tile `(i, j)` of `out` (row stride `ldc`) `=` (or `+=` when `acc`) the row panel
-/// `a` (`[kq][MR]`) times the column panel `b` (`[kq][NR]`), checked against both panels and
-/// the buffer.
+/// Register tile `(i, j)` of `out` (row stride `ldc`) `=` (or `+=` when `acc`) the `MR` rows
+/// of `a` (row stride `lda`, `kq` taps each) times the column panel `b` (`[kq][NR]`), checked
+/// against both operands and the buffer.
 ///
 /// # Safety
 /// AVX2 and FMA must be present, and no other task may touch tile `(i, j)` meanwhile.
-unsafe fn tile(a: &[f32], b: &[f32], out: Out, (i, j): (usize, usize), ldc: usize, acc: bool) {
-    let kq = a.len() / MR;
-    assert!(a.len() == kq * MR && b.len() == kq * NR && j * NR + NR <= ldc);
-    assert!((i * MR + MR - 1) * ldc + j * NR + NR <= out.1);
+unsafe fn tile(
+    (a, lda): (&[f32], usize),
+    b: &[f32],
+    out: Out,
+    (i, j): (usize, usize),
+    ldc: usize,
+    acc: bool,
+) {
+    let kq = b.len() / NR;
+    assert!(b.len() == kq * NR && kq <= lda && (MR - 1) * lda + kq <= a.len());
+    assert!(j * NR + NR <= ldc && (i * MR + MR - 1) * ldc + j * NR + NR <= out.1);
     kernel(
         kq,
-        a.as_ptr(),
+        (a.as_ptr(), lda),
         b.as_ptr(),
         out.0.add(i * MR * ldc + j * NR),
         ldc,
@@ -67,46 +75,57 @@ unsafe fn tile(a: &[f32], b: &[f32], out: Out, (i, j): (usize, usize), ldc: usiz
     );
 }
 
-/// The weight `[o, kd]` packed per tap block and row tile: block `q` (taps `q*kc..`) holds
-/// `ceil(o/MR)` panels of `[kc][MR]`, rows past `o` zero.
-fn pack_weight(w: &[f32], o: usize, kd: usize, kc: usize) -> Vec<f32> {
-    let mt = o.div_ceil(MR);
-    let mut out = vec![0f32; mt * MR * kd];
-    // Panel p = (block q, row tile i) starts at q * mt * MR * kc + i * MR * kq.
-    let mut panels: Vec<(usize, usize, &mut [f32])> = Vec::with_capacity(mt * kd.div_ceil(kc));
-    let mut rest = &mut out[..];
-    for r0 in (0..kd).step_by(kc) {
-        let kq = kc.min(kd - r0);
-        for i in 0..mt {
-            let (panel, tail) = rest.split_at_mut(kq * MR);
-            panels.push((r0, i, panel));
-            rest = tail;
-        }
-    }
-    panels.into_par_iter().for_each(|(r0, i, panel)| {
-        let kq = panel.len() / MR;
-        for m in 0..MR.min(o - i * MR) {
-            let row = &w[(i * MR + m) * kd + r0..][..kq];
-            for (r, &v) in row.iter().enumerate() {
-                panel[r * MR + m] = v;
-            }
-        }
-    });
-    out
+/// The weight `[o, kd]` as the GEMM's row operand: row tiles read in place (row stride `kd`),
+/// except a last partial tile, copied with zero rows below it so that the kernel never reads
+/// past the weight. (Packing the whole weight per call cost 5 % of the uncached eval step.)
+struct Rows<'a> {
+    w: &'a [f32],
+    tail: Vec<f32>,
+    kd: usize,
 }
 
-/// `c[MR][NR]` (row stride `ldc`) `=` (or `+=` when `acc`) `a[kc][MR] · b[kc][NR]`.
+impl<'a> Rows<'a> {
+    fn new(w: &'a [f32], o: usize, kd: usize) -> Self {
+        let full = o / MR * MR;
+        let mut tail = vec![0f32; if full < o { MR * kd } else { 0 }];
+        tail[..(o - full) * kd].copy_from_slice(&w[full * kd..o * kd]);
+        Rows { w, tail, kd }
+    }
+
+    /// Row tile `i` from tap `r0` on, and its row stride.
+    fn at(&self, i: usize, r0: usize) -> (&[f32], usize) {
+        let full = self.w.len() / (MR * self.kd);
+        let src = if i < full {
+            &self.w[i * MR * self.kd..(i + 1) * MR * self.kd]
+        } else {
+            &self.tail[..]
+        };
+        (&src[r0..], self.kd)
+    }
+}
+
+/// `c[MR][NR]` (row stride `ldc`) `=` (or `+=` when `acc`) `a[MR][kc] · b[kc][NR]`, `a`'s rows
+/// `lda` apart.
 ///
 /// # Safety
-/// AVX2 and FMA must be present; `a`, `b` hold `kc` panels; `c` has `MR` rows of `NR` floats.
+/// AVX2 and FMA must be present; `a` holds `MR` rows of `kc` floats, `b` `kc` panels of `NR`;
+/// `c` has `MR` rows of `NR` floats.
 #[target_feature(enable = "avx2,fma")]
-unsafe fn kernel(kc: usize, a: *const f32, b: *const f32, c: *mut f32, ldc: usize, acc: bool) {
+unsafe fn kernel(
+    kc: usize,
+    (a, lda): (*const f32, usize),
+    b: *const f32,
+    c: *mut f32,
+    ldc: usize,
+    acc: bool,
+) {
+    let rows: [*const f32; MR] = std::array::from_fn(|m| a.add(m * lda));
     let mut t = [[_mm256_setzero_ps(); 2]; MR];
     let step = |t: &mut [[__m256; 2]; MR], k: usize| {
         let b0 = _mm256_loadu_ps(b.add(k * NR));
         let b1 = _mm256_loadu_ps(b.add(k * NR + 8));
-        for (m, row) in t.iter_mut().enumerate() {
-            let am = _mm256_broadcast_ss(&*a.add(k * MR + m));
+        for (row, &am) in t.iter_mut().zip(&rows) {
+            let am = _mm256_broadcast_ss(&*am.add(k));
             row[0] = _mm256_fmadd_ps(am, b0, row[0]);
             row[1] = _mm256_fmadd_ps(am, b1, row[1]);
         }
@@ -144,22 +163,20 @@ pub fn forward(x: &[f32], weight: &[f32], s: &ConvShape) -> Vec<f32> {
     let (ho, wo) = s.out_hw();
     let (hw, kd) = (ho * wo, s.c * s.k * s.k);
     let kc = kd.div_ceil(kd.div_ceil(KC));
-    let a = pack_weight(weight, s.o, kd, kc);
+    let a = Rows::new(weight, s.o, kd);
     let mt = s.o.div_ceil(MR);
     let ldc = (s.n * hw).div_ceil(NR) * NR;
-    let mut y = vec![0f32; s.n * s.o * hw];
     with_scratch([mt * MR * ldc, Gather::scratch(s), 0], |[g, xp, _]| {
         let im = Gather::new(x, s, xp);
         // Runs only where they are few per tile and the guard zones cover their loads.
         let runs = (s.stride == 1 && wo >= 8 && s.pad > 0).then(|| runs(&im, ldc / NR));
-        assert!(a.len() >= mt * MR * kd);
         multiply(&im, runs.as_deref(), &a, (mt, kc), g, ldc);
-        y.par_chunks_mut(hw).enumerate().for_each(|(i, dst)| {
+        let g = &*g;
+        par_collect(s.n * s.o * hw, hw, 1, |i| {
             let (b, o) = (i / s.o, i % s.o);
-            dst.copy_from_slice(&g[o * ldc + b * hw..][..hw]);
-        });
-    });
-    y
+            g[o * ldc + b * hw..][..hw].iter().copied()
+        })
+    })
 }
 
 /// The batch as the GEMM operand `X̃` without building it: tap `r = (ci, ky, kx)` of output
@@ -280,11 +297,11 @@ unsafe fn pack_runs(src: &[f32], roff: &[usize], tile: &Runs, dst: &mut [f32]) {
 }
 
 /// `g[mt*MR, ldc] = A · X̃`: pixel tiles in parallel blocks, each block's taps packed `kc` at a
-/// time and multiplied against every row tile of the packed weight `a`.
+/// time and multiplied against every row tile of the weight `a`.
 fn multiply(
     im: &Gather,
     runs: Option<&[Runs]>,
-    a: &[f32],
+    a: &Rows,
     (mt, kc): (usize, usize),
     g: &mut [f32],
     ldc: usize,
@@ -311,12 +328,11 @@ fn multiply(
                     }),
                     None => pack_pixels(im.src, taps, &im.poff, t0, nt, bp),
                 }
-                let ap = &a[q * mt * MR * kc..];
                 for i in 0..mt {
                     for t in 0..nt {
-                        let (a, b) = (&ap[i * MR * kq..][..MR * kq], &bp[t * kq * NR..][..kq * NR]);
+                        let b = &bp[t * kq * NR..][..kq * NR];
                         // SAFETY: `available()` holds; pixel tile t0 + t is this task's alone.
-                        unsafe { tile(a, b, out, (i, t0 + t), ldc, q > 0) };
+                        unsafe { tile(a.at(i, r0), b, out, (i, t0 + t), ldc, q > 0) };
                     }
                 }
             }
@@ -359,7 +375,7 @@ pub fn backward_weight(x: &[f32], dy: &[f32], s: &ConvShape) -> Vec<f32> {
                     for c0 in (0..nu).step_by(TILES) {
                         for i in 0..mt {
                             for u in c0..nu.min(c0 + TILES) {
-                                let a = &ap[i * MR * kq..][..MR * kq];
+                                let a = (&ap[i * MR * kq..][..MR * kq], kq);
                                 let b = &bp[u * kq * NR..][..kq * NR];
                                 // SAFETY: `available()` holds; tap tile u0 + u is this task's.
                                 unsafe { tile(a, b, out, (i, u0 + u), ldc, q > 0) };
@@ -376,19 +392,18 @@ pub fn backward_weight(x: &[f32], dy: &[f32], s: &ConvShape) -> Vec<f32> {
     dw
 }
 
-/// Packs `dY`'s output channels at pixels `doff` into `mt` panels of `[pixels][MR]` (channels
+/// Packs `dY`'s output channels at pixels `doff` into `mt` panels of `[MR][pixels]` (channels
 /// past `o` zero).
 fn pack_rows(dy: &[f32], doff: &[usize], (o, hw): (usize, usize), mt: usize, ap: &mut [f32]) {
     let kq = doff.len();
     for (i, panel) in ap[..mt * MR * kq].chunks_exact_mut(MR * kq).enumerate() {
-        let rows = MR.min(o - i * MR);
-        for (dst, &d) in panel.chunks_exact_mut(MR).zip(doff) {
-            for (m, v) in dst.iter_mut().enumerate() {
-                *v = if m < rows {
-                    dy[d + (i * MR + m) * hw]
-                } else {
-                    0.0
-                };
+        for (m, dst) in panel.chunks_exact_mut(kq).enumerate() {
+            let ch = i * MR + m;
+            if ch < o {
+                let row = &dy[ch * hw..];
+                dst.iter_mut().zip(doff).for_each(|(v, &d)| *v = row[d]);
+            } else {
+                dst.fill(0.0);
             }
         }
     }

@@ -403,20 +403,25 @@ mod tests {
                 &dev,
             ));
             let x0 = Tensor::<4>::random([2, c, 5, 3], Distribution::Normal(0.0, 2.0), &dev);
-            for relu in [false, true] {
+            let before = x0.to_data();
+            // A fresh input (the kernel writes it in place) and one shared with `x0` (it must not).
+            for (relu, fresh) in [(false, false), (true, false), (false, true), (true, true)] {
                 let ((y, gx), (y0, gx0)) = both(|| {
-                    let x = if dev.is_autodiff() {
-                        x0.clone().require_grad()
-                    } else {
-                        x0.clone()
-                    };
+                    if !dev.is_autodiff() {
+                        let x = if fresh {
+                            x0.clone().add_scalar(0.0)
+                        } else {
+                            x0.clone()
+                        };
+                        return (batch_norm_running(&bn, x, relu), None);
+                    }
+                    let x = x0.clone().require_grad();
                     let y = batch_norm_running(&bn, x.clone(), relu);
-                    let gx = dev
-                        .is_autodiff()
-                        .then(|| x.grad(&(y.clone() * y.clone()).sum().backward()).unwrap());
-                    (y, gx)
+                    let gx = x.grad(&(y.clone() * y.clone()).sum().backward()).unwrap();
+                    (y, Some(gx))
                 });
-                close(y, y0, &format!("running-stat BN relu {relu}"));
+                close(y, y0, &format!("running-stat BN relu {relu} fresh {fresh}"));
+                assert_eq!(x0.to_data(), before, "BN wrote into a shared input");
                 if let (Some(a), Some(b)) = (gx, gx0) {
                     close(a, b, &format!("running-stat BN relu {relu} dX"));
                 }
@@ -427,31 +432,41 @@ mod tests {
     #[test]
     fn max_pool_forward_and_gradient_equal_burns() {
         use burn::nn::pool::MaxPool2dConfig;
-        let dev = Device::flex().autodiff();
         // (batch, channels, h, w, window, stride, pad)
-        for (n, c, h, w, k, s, p) in [
-            (2, 3, 9, 9, 3, 2, 1),
-            (1, 2, 7, 6, 3, 2, 1),
-            (1, 1, 5, 5, 2, 2, 0),
-            (3, 2, 4, 4, 3, 1, 1),
-            (1, 4, 1, 1, 1, 1, 0),
-        ] {
-            let pool = MaxPool2dConfig::new([k, k])
-                .with_strides([s, s])
-                .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-                .init();
-            let x0 = Tensor::<4>::random([n, c, h, w], Distribution::Normal(0.0, 1.0), &dev);
-            let r =
-                Tensor::<4>::random(pool.forward(x0.clone()).dims(), Distribution::Default, &dev);
-            let ((y, gx), (y0, gx0)) = both(|| {
-                let x = x0.clone().require_grad();
-                let y = max_pool2d(&pool, x.clone());
-                let g = (y.clone() * r.clone()).sum().backward();
-                (y, x.grad(&g).unwrap())
-            });
-            let what = format!("pool n{n} c{c} {h}x{w} k{k} s{s} p{p}");
-            close(y, y0, &what);
-            close(gx, gx0, &format!("{what} dX"));
+        for dev in [Device::flex(), Device::flex().autodiff()] {
+            for (n, c, h, w, k, s, p) in [
+                (2, 3, 9, 9, 3, 2, 1),
+                (1, 2, 7, 6, 3, 2, 1),
+                (1, 1, 5, 5, 2, 2, 0),
+                (3, 2, 4, 4, 3, 1, 1),
+                (1, 4, 1, 1, 1, 1, 0),
+            ] {
+                let pool = MaxPool2dConfig::new([k, k])
+                    .with_strides([s, s])
+                    .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+                    .init();
+                let x0 = Tensor::<4>::random([n, c, h, w], Distribution::Normal(0.0, 1.0), &dev);
+                let r = Tensor::<4>::random(
+                    pool.forward(x0.clone()).dims(),
+                    Distribution::Default,
+                    &dev,
+                );
+                let ((y, gx), (y0, gx0)) = both(|| {
+                    if !dev.is_autodiff() {
+                        // inference: the values alone (pool::forward_values)
+                        return (max_pool2d(&pool, x0.clone()), None);
+                    }
+                    let x = x0.clone().require_grad();
+                    let y = max_pool2d(&pool, x.clone());
+                    let g = (y.clone() * r.clone()).sum().backward();
+                    (y, Some(x.grad(&g).unwrap()))
+                });
+                let what = format!("pool n{n} c{c} {h}x{w} k{k} s{s} p{p} on {dev:?}");
+                close(y, y0, &what);
+                if let (Some(gx), Some(gx0)) = (gx, gx0) {
+                    close(gx, gx0, &format!("{what} dX"));
+                }
+            }
         }
     }
 }

@@ -10,6 +10,8 @@
 
 use rayon::prelude::*;
 
+use super::alloc::par_collect;
+
 /// f32 accumulator lanes: independent sums that LLVM turns into SIMD registers.
 const LANES: usize = 8;
 /// Elements summed in f32 lanes before flushing into the f64 totals (bounds f32 rounding error).
@@ -475,25 +477,38 @@ pub fn channel_affine(
     relu: bool,
 ) -> Vec<f32> {
     assert!(x.len() == n * c * hw && scale.len() == c && shift.len() == c);
-    let mut y = vec![0f32; x.len()];
-    if hw == 0 {
-        return y;
-    }
-    y.par_chunks_mut(hw)
-        .zip(x.par_chunks(hw))
+    par_collect(x.len(), hw, min_len(hw), |i| {
+        let (a, b) = (scale[i % c], shift[i % c]);
+        x[i * hw..][..hw].iter().map(move |x| {
+            let y = x * a + b;
+            if relu {
+                y.max(0.0)
+            } else {
+                y
+            }
+        })
+    })
+}
+
+/// [`channel_affine`] over `y` itself.
+pub fn channel_affine_in_place(
+    y: &mut [f32],
+    (n, c, hw): (usize, usize, usize),
+    scale: &[f32],
+    shift: &[f32],
+    relu: bool,
+) {
+    assert!(y.len() == n * c * hw && scale.len() == c && shift.len() == c);
+    y.par_chunks_mut(hw.max(1))
         .with_min_len(min_len(hw))
         .enumerate()
-        .for_each(|(i, (y, x))| {
+        .for_each(|(i, y)| {
             let (a, b) = (scale[i % c], shift[i % c]);
-            if relu {
-                y.iter_mut()
-                    .zip(x)
-                    .for_each(|(y, x)| *y = (x * a + b).max(0.0));
-            } else {
-                y.iter_mut().zip(x).for_each(|(y, x)| *y = x * a + b);
+            for v in y {
+                let t = *v * a + b;
+                *v = if relu { t.max(0.0) } else { t };
             }
         });
-    y
 }
 
 #[cfg(test)]

@@ -4,6 +4,8 @@
 
 use rayon::prelude::*;
 
+use super::alloc::par_collect;
+
 /// Output side of a pool over `len` with window `k`, `stride`, `pad` (floor mode).
 pub fn out_len(len: usize, k: usize, stride: usize, pad: usize) -> usize {
     (len + 2 * pad - k) / stride + 1
@@ -13,9 +15,9 @@ pub fn out_len(len: usize, k: usize, stride: usize, pad: usize) -> usize {
 pub fn forward(
     x: &[f32],
     (planes, h, w): (usize, usize, usize),
-    (k, stride, pad): (usize, usize, usize),
+    window: (usize, usize, usize),
 ) -> (Vec<f32>, Vec<u32>) {
-    let (ho, wo) = (out_len(h, k, stride, pad), out_len(w, k, stride, pad));
+    let (ho, wo) = out_hw((h, w), window);
     let mut y = vec![0f32; planes * ho * wo];
     let mut idx = vec![0u32; planes * ho * wo];
     y.par_chunks_mut(ho * wo)
@@ -23,27 +25,52 @@ pub fn forward(
         .enumerate()
         .for_each(|(i, (y, idx))| {
             let plane = &x[i * h * w..][..h * w];
-            for oy in 0..ho {
-                let y0 = (oy * stride).saturating_sub(pad);
-                let y1 = (oy * stride + k).saturating_sub(pad).min(h);
-                for ox in 0..wo {
-                    let x0 = (ox * stride).saturating_sub(pad);
-                    let x1 = (ox * stride + k).saturating_sub(pad).min(w);
-                    let (mut best, mut at) = (f32::NEG_INFINITY, y0 * w + x0);
-                    for iy in y0..y1 {
-                        for (j, &v) in plane[iy * w + x0..iy * w + x1].iter().enumerate() {
-                            // `>` keeps the first maximum, NaN never replaces (as burn-flex).
-                            if v > best {
-                                (best, at) = (v, iy * w + x0 + j);
-                            }
-                        }
-                    }
-                    y[oy * wo + ox] = best;
-                    idx[oy * wo + ox] = at as u32;
-                }
+            for (j, (y, idx)) in y.iter_mut().zip(idx).enumerate() {
+                let (best, at) = window_max(plane, (h, w), window, (j / wo, j % wo));
+                (*y, *idx) = (best, at as u32);
             }
         });
     (y, idx)
+}
+
+/// The forward's values alone (inference: no backward will read the argmax), written once.
+pub fn forward_values(
+    x: &[f32],
+    (planes, h, w): (usize, usize, usize),
+    window: (usize, usize, usize),
+) -> Vec<f32> {
+    let (ho, wo) = out_hw((h, w), window);
+    par_collect(planes * ho * wo, ho * wo, 1, |i| {
+        let plane = &x[i * h * w..][..h * w];
+        (0..ho * wo).map(move |j| window_max(plane, (h, w), window, (j / wo, j % wo)).0)
+    })
+}
+
+fn out_hw((h, w): (usize, usize), (k, stride, pad): (usize, usize, usize)) -> (usize, usize) {
+    (out_len(h, k, stride, pad), out_len(w, k, stride, pad))
+}
+
+/// The max of output `(oy, ox)`'s window over `plane` and its flat index.
+fn window_max(
+    plane: &[f32],
+    (h, w): (usize, usize),
+    (k, stride, pad): (usize, usize, usize),
+    (oy, ox): (usize, usize),
+) -> (f32, usize) {
+    let y0 = (oy * stride).saturating_sub(pad);
+    let y1 = (oy * stride + k).saturating_sub(pad).min(h);
+    let x0 = (ox * stride).saturating_sub(pad);
+    let x1 = (ox * stride + k).saturating_sub(pad).min(w);
+    let (mut best, mut at) = (f32::NEG_INFINITY, y0 * w + x0);
+    for iy in y0..y1 {
+        for (j, &v) in plane[iy * w + x0..iy * w + x1].iter().enumerate() {
+            // `>` keeps the first maximum, NaN never replaces (as burn-flex).
+            if v > best {
+                (best, at) = (v, iy * w + x0 + j);
+            }
+        }
+    }
+    (best, at)
 }
 
 /// Backward: each output's gradient goes to its argmax (summed where windows overlap).
@@ -78,6 +105,7 @@ mod tests {
             assert_eq!(v, best);
             assert_eq!(x[i as usize], v);
         }
+        assert_eq!(forward_values(&x, (1, 4, 4), (3, 2, 1)), y);
         let dx = backward(&[1.0, 2.0, 3.0, 4.0], &idx, (1, 4, 4));
         assert_eq!(dx.iter().sum::<f32>(), 10.0);
     }
