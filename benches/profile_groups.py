@@ -1,6 +1,7 @@
-"""Groups two `perf report --no-children --sort dso,symbol --stdio` outputs (the paper and the
-small model's training step) into the categories of docs/BENCHMARKS.md's "Where the time goes
-now", as a markdown table. Usage: python3 benches/profile_groups.py PAPER.txt SMALL.txt"""
+"""Groups two `perf report --no-children --sort dso,symbol --stdio` outputs (by default the paper
+and the small model's training step) into the categories of docs/BENCHMARKS.md's "Where the time
+goes now", as a markdown table.
+Usage: python3 benches/profile_groups.py A.txt B.txt ["label A" "label B"]"""
 import sys, re
 cats = [("implicit-GEMM microkernel (conv_avx2::kernel)", r"conv_avx2::kernel"),
         ("gemm crate microkernel (im2col path, transformer)", r"gemm_f32::microkernel"),
@@ -25,6 +26,7 @@ def group(path):
             tot["other"] += pct
     return tot
 a, b = group(sys.argv[1]), group(sys.argv[2])
-print("| share of samples | paper, batch 2 | small, batch 16 |\n|---|---|---|")
+la, lb = sys.argv[3:5] if len(sys.argv) >= 5 else ("paper, batch 2", "small, batch 16")
+print(f"| share of samples | {la} | {lb} |\n|---|---|---|")
 for c in list(a):
     print(f"| {c} | {a[c]:.1f} % | {b[c]:.1f} % |")
