@@ -165,10 +165,7 @@ fn batch_norm_forward(
 fn pool_forward(x: &FlexTensor, (k, stride, pad): (usize, usize, usize)) -> (FlexTensor, Vec<u32>) {
     let [n, c, h, w] = x.shape().dims();
     let (y, idx) = pool::forward(f32s(x), (n * c, h, w), (k, stride, pad));
-    let (ho, wo) = (
-        pool::out_len(h, k, stride, pad),
-        pool::out_len(w, k, stride, pad),
-    );
+    let (ho, wo) = pool::out_hw((h, w), (k, stride, pad));
     (tensor(y, [n, c, ho, wo]), idx)
 }
 
@@ -177,10 +174,7 @@ impl KernelOps for Flex {
         let x = contiguous(x);
         let [n, c, h, w] = x.shape().dims();
         let y = pool::forward_values(f32s(&x), (n * c, h, w), (k, stride, pad));
-        let (ho, wo) = (
-            pool::out_len(h, k, stride, pad),
-            pool::out_len(w, k, stride, pad),
-        );
+        let (ho, wo) = pool::out_hw((h, w), (k, stride, pad));
         tensor(y, [n, c, ho, wo])
     }
 

@@ -479,15 +479,20 @@ pub fn channel_affine(
     assert!(x.len() == n * c * hw && scale.len() == c && shift.len() == c);
     par_collect(x.len(), hw, min_len(hw), |i| {
         let (a, b) = (scale[i % c], shift[i % c]);
-        x[i * hw..][..hw].iter().map(move |x| {
-            let y = x * a + b;
-            if relu {
-                y.max(0.0)
-            } else {
-                y
-            }
-        })
+        x[i * hw..][..hw]
+            .iter()
+            .map(move |&x| affine(x, a, b, relu))
     })
+}
+
+/// `x * a + b`, then ReLU when `relu`: one element of [`channel_affine`].
+fn affine(x: f32, a: f32, b: f32, relu: bool) -> f32 {
+    let y = x * a + b;
+    if relu {
+        y.max(0.0)
+    } else {
+        y
+    }
 }
 
 /// [`channel_affine`] over `y` itself.
@@ -504,10 +509,7 @@ pub fn channel_affine_in_place(
         .enumerate()
         .for_each(|(i, y)| {
             let (a, b) = (scale[i % c], shift[i % c]);
-            for v in y {
-                let t = *v * a + b;
-                *v = if relu { t.max(0.0) } else { t };
-            }
+            y.iter_mut().for_each(|v| *v = affine(*v, a, b, relu));
         });
 }
 

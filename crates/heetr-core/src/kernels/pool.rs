@@ -7,8 +7,13 @@ use rayon::prelude::*;
 use super::alloc::par_collect;
 
 /// Output side of a pool over `len` with window `k`, `stride`, `pad` (floor mode).
-pub fn out_len(len: usize, k: usize, stride: usize, pad: usize) -> usize {
+fn out_len(len: usize, k: usize, stride: usize, pad: usize) -> usize {
     (len + 2 * pad - k) / stride + 1
+}
+
+/// Output `(height, width)` of a pool over `h x w` with window `(k, stride, pad)`.
+pub fn out_hw((h, w): (usize, usize), (k, stride, pad): (usize, usize, usize)) -> (usize, usize) {
+    (out_len(h, k, stride, pad), out_len(w, k, stride, pad))
 }
 
 /// Forward: `x` `[planes, h, w]` -> (`[planes, ho, wo]`, the flat in-plane index of each max).
@@ -44,10 +49,6 @@ pub fn forward_values(
         let plane = &x[i * h * w..][..h * w];
         (0..ho * wo).map(move |j| window_max(plane, (h, w), window, (j / wo, j % wo)).0)
     })
-}
-
-fn out_hw((h, w): (usize, usize), (k, stride, pad): (usize, usize, usize)) -> (usize, usize) {
-    (out_len(h, k, stride, pad), out_len(w, k, stride, pad))
 }
 
 /// The max of output `(oy, ox)`'s window over `plane` and its flat index.
