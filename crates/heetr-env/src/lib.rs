@@ -8,7 +8,9 @@
 //! It knows nothing of models or episode files.
 //!
 //! The same process machinery runs the robomimic reader (`python -m heetr_env.robomimic FILE`,
-//! module [`robomimic`]), which streams a robomimic HDF5 dataset demo by demo for `heetr import`.
+//! module [`robomimic`]), which streams a robomimic HDF5 dataset demo by demo for `heetr import`,
+//! and the ROS 2 bag reader (`python -m heetr_env.rosbag`, module [`rosbag`], on the shared
+//! [`reader::SourceReader`]).
 //!
 //! ```no_run
 //! use heetr_env::{EnvClient, MakeSpec, ServerConfig, Split};
@@ -32,7 +34,9 @@ mod error;
 mod pool;
 pub mod protocol;
 pub mod python;
+pub mod reader;
 pub mod robomimic;
+pub mod rosbag;
 
 pub use client::{
     CameraInfo, EnvClient, EnvInfo, GlBackend, GlChoice, Hello, Image, MakeSpec, Observation,
