@@ -5,11 +5,13 @@ use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
-    #[error("{path}: {source}")]
+    /// An OS error on a file; its kind (`StorageFull` for a full disk) is kept in `error`. The
+    /// message holds the OS's text, so `error` is not also a `source` (a chain printed with
+    /// anyhow's `{:#}` would say it twice).
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: not a readable MCAP file ({reason})")]
     Mcap { path: PathBuf, reason: String },
@@ -55,13 +57,31 @@ pub enum DataError {
     Dataset { path: PathBuf, reason: String },
     #[error("{0}")]
     Invalid(String),
+    /// Another writer holds the dataset directory ([`crate::DatasetLock`]).
+    #[error("{} is in use by another writer: {holder}; wait for it to finish (or stop it), or use another directory", .dir.display())]
+    Locked { dir: PathBuf, holder: String },
 }
 
 impl DataError {
-    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub(crate) fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
         DataError::Io {
             path: path.into(),
-            source,
+            error,
+        }
+    }
+    /// An error of the MCAP writer: its I/O errors stay I/O errors (with their kind and the OS's
+    /// message: "No space left on device"), the rest say what was wrong with the MCAP data.
+    pub(crate) fn mcap_write(path: impl Into<PathBuf>, err: mcap::McapError) -> Self {
+        match err {
+            mcap::McapError::Io(error) => DataError::io(path, error),
+            e => DataError::mcap(path, e),
+        }
+    }
+    /// The OS error's kind, for an I/O error.
+    pub fn io_kind(&self) -> Option<std::io::ErrorKind> {
+        match self {
+            DataError::Io { error, .. } => Some(error.kind()),
+            _ => None,
         }
     }
     pub(crate) fn mcap(path: impl Into<PathBuf>, err: impl std::fmt::Display) -> Self {

@@ -17,6 +17,7 @@
 //! ```
 
 mod error;
+mod lock;
 mod meta;
 mod reader;
 mod schema;
@@ -32,6 +33,7 @@ pub mod validate;
 pub use cache::EpisodeCache;
 pub use dataset::{file_safe, write_atomic, Dataset, Filter, ManifestEntry, ManifestState};
 pub use error::{DataError, Result};
+pub use lock::{DatasetLock, LockHolder, LOCK_FILE};
 pub use meta::{
     CameraRole, CameraSpec, EpisodeInfo, EpisodeMeta, Modality, PolicyInfo, Presence, VectorSpec,
     SCHEMA_VERSION,

@@ -82,6 +82,8 @@ impl EpisodeWriter {
         };
         let tmp = dir.join(format!(".{file_name}.{}.tmp", std::process::id()));
         let file = File::create(&tmp).map_err(|e| DataError::io(&tmp, e))?;
+        // Removed on an error below (the header's first write can already find the disk full).
+        let mut temp = TempFile(Some(tmp.clone()));
         let mut writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .chunk_size(Some(CHUNK_SIZE))
@@ -90,8 +92,8 @@ impl EpisodeWriter {
             .profile("")
             .library(concat!("heetr ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(|e| DataError::mcap(&tmp, e))?;
-        let m = |e| DataError::mcap(&tmp, e);
+            .map_err(|e| DataError::mcap_write(&tmp, e))?;
+        let m = |e| DataError::mcap_write(&tmp, e);
 
         let mut camera_channels = Vec::new();
         let mut goal_channels = Vec::new();
@@ -140,6 +142,7 @@ impl EpisodeWriter {
         let proprio_channel = vector_channel(PROPRIO_TOPIC, &info.proprio)?;
         let action_channel = vector_channel(ACTION_TOPIC, &info.action)?;
         let dt_ns = (1e9 / info.control_hz).round() as u64;
+        temp.0 = None; // from here `Drop` removes it
         Ok(EpisodeWriter {
             path,
             tmp,
@@ -292,7 +295,7 @@ impl EpisodeWriter {
             .as_mut()
             .expect("writer is open until finish")
             .write_to_known_channel(&header, &self.buf)
-            .map_err(|e| DataError::mcap(&self.tmp, e))
+            .map_err(|e| DataError::mcap_write(&self.tmp, e))
     }
 
     /// Writes the low-dim run, the goals and the metadata, then fsyncs and renames into place.
@@ -315,12 +318,15 @@ impl EpisodeWriter {
             }
         }
         let tmp = self.tmp.clone();
-        let m = |e| DataError::mcap(&tmp, e);
+        let m = |e| DataError::mcap_write(&tmp, e);
         for cam in 0..self.goal_channels.len() {
             if let Some(goal) = self.goals[cam].take() {
                 self.write_image(self.goal_channels[cam], cam, 0, 0, &goal)?;
             }
         }
+        // From here the writer is out of `self`, so `Drop` no longer removes the temp file: this
+        // does, on every error below (a full disk must not keep a half-written temp file).
+        let mut temp = TempFile(Some(self.tmp.clone()));
         let mut w = self.writer.take().expect("writer is open until finish");
         // Close the image chunk so the low-dimensional topics start a chunk run of their own.
         w.flush().map_err(m)?;
@@ -375,6 +381,7 @@ impl EpisodeWriter {
         file.sync_all().map_err(|e| DataError::io(&tmp, e))?;
         drop(file);
         std::fs::rename(&tmp, &self.path).map_err(|e| DataError::io(&self.path, e))?;
+        temp.0 = None;
         if let Some(dir) = self.path.parent() {
             // Make the rename itself durable.
             if let Ok(d) = File::open(if dir.as_os_str().is_empty() {
@@ -403,6 +410,17 @@ impl Drop for EpisodeWriter {
         // Not finished: an error or a panic mid-episode. Leave nothing that could pass for data.
         if self.writer.take().is_some() {
             let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// Removes the temp file when dropped, unless disarmed (`.0 = None`) once it is renamed.
+struct TempFile(Option<PathBuf>);
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        if let Some(p) = self.0.take() {
+            let _ = std::fs::remove_file(p);
         }
     }
 }
@@ -463,4 +481,43 @@ fn validate_info(path: &Path, info: &EpisodeInfo) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::fixtures;
+
+    /// A full disk for real: the writer's temp file is a link to /dev/full, whose every write
+    /// fails with ENOSPC. The error must say so (it said "not a readable MCAP file (I/O error
+    /// from writing, or reading a compression stream)") and nothing may be left behind.
+    #[test]
+    fn a_full_disk_is_reported_as_such() {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("ep.mcap");
+        let temp = tmp
+            .path()
+            .join(format!(".ep.mcap.{}.tmp", std::process::id()));
+        std::os::unix::fs::symlink("/dev/full", &temp).unwrap();
+        let info = fixtures::info(
+            "ep",
+            "door-lock-v3",
+            vec![fixtures::camera("corner", 64, 64)],
+            4,
+            4,
+        );
+        let err = fixtures::write_episode(&path, info, 40, 1, None).unwrap_err();
+        let msg = err.to_string();
+        assert_eq!(
+            err.io_kind(),
+            Some(std::io::ErrorKind::StorageFull),
+            "{msg}"
+        );
+        assert!(msg.contains("No space left on device"), "{msg}");
+        assert!(msg.contains(&temp.display().to_string()), "{msg}");
+        assert!(!path.exists(), "no episode file after a failed write");
+        assert!(
+            std::fs::symlink_metadata(&temp).is_err(),
+            "the temp file is removed"
+        );
+    }
 }
