@@ -60,19 +60,25 @@ pub(crate) fn collect(
         steps_rolled: 0,
         successes: 0,
         attempts: 0,
+        written_now: 0,
+        stopped: false,
         error: None,
         fatal: None,
     };
     let tally = pool.run(
         tally,
         |client, current: &mut Option<(String, bool, EnvInfo)>, job: &Job| {
-            run_episode(client, current, &plans[job.plan], s, &job.task, job.attempt)
+            let plan = &plans[job.plan];
+            run_episode(client, current, plan, s, &job.task, job.attempt, progress)
         },
     );
+    progress.finish();
+    if tally.stopped {
+        return Err(tally.stopped_error(total));
+    }
     if let Some(e) = tally.fatal {
         return Err(e);
     }
-    progress.finish();
     Ok(tally.summary())
 }
 
@@ -85,6 +91,11 @@ struct Tally<'a> {
     steps_rolled: u64,
     successes: u32,
     attempts: u32,
+    /// Episodes written by this run.
+    written_now: u64,
+    /// A stop was asked for ([`Progress::should_stop`]): nothing more is handed out, what is in
+    /// flight is dropped.
+    stopped: bool,
     /// The first failed rollout: nothing more is handed out, what is in flight finishes.
     error: Option<CollectError>,
     /// Reading the finished attempts on disk failed: the run stops with this.
@@ -95,7 +106,10 @@ impl Dispatch<EpisodeOutcome, CollectError> for Tally<'_> {
     type Job = Job;
 
     fn next(&mut self) -> Option<Job> {
-        if self.error.is_some() || self.fatal.is_some() {
+        if self.progress.should_stop() {
+            self.stopped = true;
+        }
+        if self.stopped || self.error.is_some() || self.fatal.is_some() {
             return None;
         }
         match next_job(self.plans, self.s, &mut self.states, self.progress) {
@@ -115,6 +129,16 @@ impl Dispatch<EpisodeOutcome, CollectError> for Tally<'_> {
         let st = &mut self.states[job.plan][job.task_slot];
         st.in_flight -= 1;
         match result {
+            Ok(o) if o.interrupted => {
+                self.stopped = true;
+                self.steps_rolled += o.actions as u64;
+            }
+            // A stop that reached the env servers too (Ctrl-C signals the whole foreground
+            // process group) ends their rollouts with errors: they are interruptions.
+            Err(e) if self.stopped || self.progress.should_stop() => {
+                self.stopped = true;
+                tracing::debug!(task = %job.task, attempt = job.attempt, "dropped on stop: {}", chain(&e));
+            }
             Ok(o) => {
                 st.attempts += 1;
                 self.attempts += 1;
@@ -124,6 +148,7 @@ impl Dispatch<EpisodeOutcome, CollectError> for Tally<'_> {
                     self.successes += 1;
                 }
                 if o.kept {
+                    self.written_now += 1;
                     st.kept += 1;
                     st.steps_kept += o.steps as u64;
                     st.bytes += o.bytes;
@@ -152,6 +177,22 @@ impl Dispatch<EpisodeOutcome, CollectError> for Tally<'_> {
 }
 
 impl Tally<'_> {
+    /// What a stopped run did: episodes on disk now of those asked for.
+    fn stopped_error(&self, total: u64) -> CollectError {
+        let written = self.states.iter().flatten().map(|st| st.kept as u64).sum();
+        CollectError::Stopped {
+            written,
+            total,
+            now: self.written_now,
+            dirs: self
+                .plans
+                .iter()
+                .map(|p| p.dir.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+        }
+    }
+
     fn summary(self) -> Summary {
         let mut short = Vec::new();
         for (p, sts) in self.plans.iter().zip(&self.states) {
@@ -196,6 +237,7 @@ impl Tally<'_> {
             secs: 0.0,
             error: self.error,
             short,
+            locks: Vec::new(),
         }
     }
 }

@@ -93,6 +93,18 @@ pub enum CollectError {
     #[error("the robomimic reader thread stopped")]
     ReaderStopped,
 
+    /// [`crate::Progress::should_stop`] said yes: the episodes in flight were dropped, the ones
+    /// on disk are whole. The CLI prints "stopped by SIGINT: " before it and exits 128 + signal.
+    #[error("{written} of {total} episodes written ({now} by this run) into {dirs}; rerun the same command to resume")]
+    Stopped {
+        /// Episodes on disk now (found there or written by this run) of the `total` asked for.
+        written: u64,
+        total: u64,
+        now: u64,
+        /// The dataset directories, comma separated.
+        dirs: String,
+    },
+
     #[error("reader out of order: got demo #{got_demo} step {got_step}, expected #{want_demo} step {want_step}")]
     OutOfOrder {
         got_demo: usize,

@@ -51,6 +51,14 @@ pub trait Progress: Sync {
     fn finish(&self) {}
     /// Something the user should know that does not stop the run.
     fn warning(&self, _text: &str) {}
+    /// Has the user asked the run to stop (the CLI: SIGINT, SIGTERM)? Asked before every episode
+    /// and every step: the episodes in flight are dropped (their temp files removed), nothing
+    /// more is started, and the run ends with [`CollectError::Stopped`] (what is on disk is
+    /// whole and a rerun resumes). An importer that cannot stop should never be handed a
+    /// `Progress` that says yes.
+    fn should_stop(&self) -> bool {
+        false
+    }
 }
 
 impl Progress for () {}

@@ -114,6 +114,8 @@ pub fn import_robomimic(args: &ImportSpec, progress: &dyn Progress) -> Result<Im
         }
     };
     ensure_writable(&args.out)?;
+    // One writer per dataset directory, until the manifest below is written.
+    let _lock = heetr_data::DatasetLock::acquire(&args.out)?;
     let jobs = plan(args, &ds, &file, &task, reader.hello())?;
     let (todo, done) = triage(args, &file, jobs, progress)?;
 
@@ -122,10 +124,18 @@ pub fn import_robomimic(args: &ImportSpec, progress: &dyn Progress) -> Result<Im
     let started = Instant::now();
     let written = write_all(reader, &ds, &todo, progress);
     progress.finish();
-    let (steps, bytes) = written.map_err(|e| CollectError::Import {
-        file: file.clone(),
-        out: args.out.clone(),
-        source: Box::new(e),
+    let (steps, bytes) = written.map_err(|e| match e {
+        CollectError::Stopped { now, .. } => CollectError::Stopped {
+            written: (done as u64) + now,
+            total: (todo.len() + done) as u64,
+            now,
+            dirs: args.out.display().to_string(),
+        },
+        e => CollectError::Import {
+            file: file.clone(),
+            out: args.out.clone(),
+            source: Box::new(e),
+        },
     })?;
     let secs = started.elapsed().as_secs_f64();
     let (dataset, _) = heetr_data::Dataset::open_reporting(&args.out, true).map_err(|source| {
@@ -383,13 +393,20 @@ fn write_all(
         })
         .expect("spawn reader thread");
 
+    let mut written = 0u64;
     let result = (|| -> Result<(u64, u64)> {
         let (mut steps, mut bytes) = (0u64, 0u64);
-        for (i, job) in jobs.iter().enumerate() {
+        'jobs: for (i, job) in jobs.iter().enumerate() {
+            if progress.should_stop() {
+                break; // a `Stopped` below
+            }
             remove_stale_temps(&job.path);
             let mut writer = EpisodeWriter::create(&job.path, job.info.clone())?;
             let mut got = 0usize;
             while got < job.demo.steps {
+                if progress.should_stop() {
+                    break 'jobs; // the writer's drop removes its temp file
+                }
                 let (j, chunk) = rx.recv().map_err(|_| CollectError::ReaderStopped)??;
                 if j != i || chunk.start != got {
                     return Err(CollectError::OutOfOrder {
@@ -419,6 +436,7 @@ fn write_all(
                     path: job.path.clone(),
                     source,
                 })?;
+            written += 1;
             steps += job.demo.steps as u64;
             bytes += std::fs::metadata(&job.path).map(|m| m.len()).unwrap_or(0);
             progress.advance(1);
@@ -428,6 +446,16 @@ fn write_all(
     })();
     drop(rx); // unblocks the reader thread if the writer stopped early
     let _ = handle.join();
+    // A stop asked for, or one that reached the reader too (Ctrl-C signals the whole foreground
+    // process group), ends with what was written; import_robomimic adds what was there.
+    if progress.should_stop() && (result.is_err() || written < jobs.len() as u64) {
+        return Err(CollectError::Stopped {
+            written,
+            total: jobs.len() as u64,
+            now: written,
+            dirs: String::new(),
+        });
+    }
     result
 }
 

@@ -12,6 +12,7 @@ use crate::plan::Plan;
 use crate::resume::{marker_key, write_marker};
 use crate::seed::gaussian;
 use crate::settings::Settings;
+use crate::Progress;
 
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct EpisodeOutcome {
@@ -23,6 +24,8 @@ pub(crate) struct EpisodeOutcome {
     /// Bytes of the written file (0 when nothing was kept).
     pub(crate) bytes: u64,
     pub(crate) kept: bool,
+    /// A stop was asked for mid-episode: nothing was written, nothing counts.
+    pub(crate) interrupted: bool,
 }
 
 pub(crate) fn run_episode(
@@ -32,6 +35,7 @@ pub(crate) fn run_episode(
     s: &Settings,
     task: &str,
     attempt: u64,
+    progress: &dyn Progress,
 ) -> Result<EpisodeOutcome> {
     let video = plan.modalities.contains(&Modality::Video);
     let want_proprio = plan.modalities.contains(&Modality::Proprio);
@@ -83,6 +87,18 @@ pub(crate) fn run_episode(
     let mut goal: Option<Vec<Vec<u8>>> = None;
     let mut recorded = 0u32;
     loop {
+        // No step is in flight here, so the server stays usable (and is closed, not killed).
+        if progress.should_stop() {
+            drop(writer); // deletes the temp file
+            return Ok(EpisodeOutcome {
+                success: false,
+                steps: 0,
+                actions: recorded,
+                bytes: 0,
+                kept: false,
+                interrupted: true,
+            });
+        }
         let clean = obs
             .expert_action
             .clone()
@@ -134,6 +150,7 @@ pub(crate) fn run_episode(
             actions: recorded - 1,
             bytes: 0,
             kept: false,
+            interrupted: false,
         });
     }
     if let Some(g) = goal {
@@ -149,6 +166,7 @@ pub(crate) fn run_episode(
         actions: recorded - 1,
         bytes,
         kept: true,
+        interrupted: false,
     })
 }
 

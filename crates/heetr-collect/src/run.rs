@@ -3,6 +3,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use heetr_data::DatasetLock;
 use heetr_env::{EnvClient, EnvPool, ServerConfig};
 
 use crate::error::{CollectError, Result};
@@ -14,8 +15,12 @@ use crate::summary::Summary;
 use crate::{dispatch, Progress};
 
 /// Roll the scripted experts out and write the episodes. Every check that needs no server comes
-/// first. A failed rollout stops the run and comes back as [`Summary::error`] (with what was
-/// done); the datasets are then not indexed. Index them with [`index`] otherwise.
+/// first. Each dataset directory is locked (heetr-data's `DatasetLock`; another writer there is
+/// an error naming it) until the returned summary is dropped. A failed rollout stops the run and
+/// comes back as [`Summary::error`] (with what was done); the datasets are then not indexed.
+/// Index them with [`index`] otherwise (while the summary holds the locks). A stop asked for by
+/// [`Progress::should_stop`] drops the episodes in flight and ends with
+/// [`CollectError::Stopped`].
 pub fn collect(spec: &CollectSpec, progress: &dyn Progress) -> Result<Summary> {
     plan::check_tasks(spec)?;
     let modalities = checked_modalities(&spec.modalities)?;
@@ -46,8 +51,12 @@ fn execute(
     progress: &dyn Progress,
 ) -> Result<Summary> {
     let plans = plans.to_vec();
+    // One writer per dataset directory, from before the files there are looked at until the
+    // summary (and with it the locks) is dropped, after `index`.
+    let mut locks = Vec::new();
     for p in &plans {
         ensure_writable(&p.dir)?;
+        locks.push(DatasetLock::acquire(&p.dir)?);
     }
 
     // The other K-1 servers, started in parallel.
@@ -55,6 +64,7 @@ fn execute(
     let started = Instant::now();
     let mut summary = dispatch::collect(pool, &plans, settings, progress)?;
     summary.secs = started.elapsed().as_secs_f64();
+    summary.locks = locks;
     Ok(summary)
 }
 

@@ -19,6 +19,9 @@ pub struct Summary {
     /// `only_successful`), one line each: `ms/door-lock-v3: only 3 of 10 episodes succeeded
     /// within 50 attempts`.
     pub short: Vec<String>,
+    /// The dataset directories' locks, held until the summary is dropped (so [`crate::index`]
+    /// writes the manifests under them).
+    pub(crate) locks: Vec<heetr_data::DatasetLock>,
 }
 
 /// One dataset directory of a collection.
