@@ -32,6 +32,7 @@
 mod client;
 mod error;
 mod pool;
+pub mod lerobot_export;
 pub mod protocol;
 pub mod python;
 pub mod reader;

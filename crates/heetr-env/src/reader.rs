@@ -88,7 +88,12 @@ impl SourceReader {
     }
 
     /// One request; error replies become [`ReaderError::Input`] (or `Failed` for exceptions).
-    pub fn request(&mut self, op: &str, msg: Message, timeout: Duration) -> Result<Message, ReaderError> {
+    pub fn request(
+        &mut self,
+        op: &str,
+        msg: Message,
+        timeout: Duration,
+    ) -> Result<Message, ReaderError> {
         match self.client.request(op, msg, timeout) {
             Ok(m) => Ok(m),
             Err(e) => Err(classify(self.module, &self.what, e, &self.client)),
@@ -96,8 +101,13 @@ impl SourceReader {
     }
 
     /// The reply's header as `T`.
-    pub fn parse<T: serde::de::DeserializeOwned>(&self, op: &str, reply: Message) -> Result<T, ReaderError> {
-        serde_json::from_value(Value::Object(reply.header)).map_err(|e| self.reply_error(op, e.to_string()))
+    pub fn parse<T: serde::de::DeserializeOwned>(
+        &self,
+        op: &str,
+        reply: Message,
+    ) -> Result<T, ReaderError> {
+        serde_json::from_value(Value::Object(reply.header))
+            .map_err(|e| self.reply_error(op, e.to_string()))
     }
 
     /// A reply that does not match the request.
@@ -110,7 +120,14 @@ impl SourceReader {
     }
 
     /// Take blob `name` of exactly `dtype` and `shape` from a reply.
-    pub fn take(&self, op: &str, reply: &mut Message, name: &str, dtype: Dtype, shape: &[usize]) -> Result<Blob, ReaderError> {
+    pub fn take(
+        &self,
+        op: &str,
+        reply: &mut Message,
+        name: &str,
+        dtype: Dtype,
+        shape: &[usize],
+    ) -> Result<Blob, ReaderError> {
         let b = reply
             .take_blob(name)
             .ok_or_else(|| self.reply_error(op, format!("no blob {name:?}")))?;
@@ -135,7 +152,6 @@ impl SourceReader {
             .close()
             .map_err(|source| ReaderError::Process { module, source })
     }
-
 }
 
 /// The reader's error replies are input errors with their own message; an exception it did not
