@@ -449,21 +449,33 @@ class Reader:
         for s in streams.values():
             by_topic.setdefault(s.topic, []).append(("stream", s))
         checked: set[str] = set()
+        _, DecoderFactory = _libs()
+        factory = DecoderFactory()
         for fi in files:
             path, _, reader, _ = self.files[fi]
+            decoders = {}
             try:
-                for _schema, channel, message, decoded in reader.iter_decoded_messages(
-                    topics=list(by_topic), log_time_order=True
-                ):
+                # raw records: an image is decoded only to check its encoding (the first per
+                # camera); vectors are decoded in full
+                for schema, channel, message in reader.iter_messages(topics=list(by_topic), log_time_order=True):
+                    dec = decoders.get(channel.id)
+                    if dec is None:
+                        dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                        if dec is None:
+                            raise EnvError(
+                                "bad_type",
+                                f"{path}: topic {channel.topic} is not CDR with a ros2msg schema "
+                                f"(encoding {channel.message_encoding!r}); rosbag2 writes cdr",
+                            )
                     for kind, obj in by_topic[channel.topic]:
                         if kind == "camera":
                             cam_times[obj["name"]].append((message.log_time, fi))
                             if obj["name"] not in checked:
-                                img = to_rgb(decoded, obj["type"], obj["topic"], path)
+                                img = to_rgb(dec(message.data), obj["type"], obj["topic"], path)
                                 obj.setdefault("source_shape", list(img.shape[:2]))
                                 checked.add(obj["name"])
                         else:
-                            obj.extract(decoded, message.log_time, path)
+                            obj.extract(dec(message.data), message.log_time, path)
             except EnvError:
                 raise
             except Exception as exc:  # noqa: BLE001 - a chunk that cannot be read: a damaged file

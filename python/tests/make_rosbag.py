@@ -3,6 +3,7 @@
 rosbag2 stores them (tests of `heetr import rosbag`).
 
     python python/tests/make_rosbag.py OUT [--variant good|gap|dir|truncated|bgr|mono|jpeg|big]
+    python python/tests/make_rosbag.py OUT --frames 600 --hw 480x640     # benchmark size (jpeg wrist)
 
 OUT is an .mcap file, or for --variant dir a rosbag2 directory (metadata.yaml + 2 .mcap files).
 
@@ -74,8 +75,9 @@ def header(t: int, frame: str) -> dict:
     return {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": frame}
 
 
-def messages(variant: str):
+def messages(variant: str, frames: int = FRAMES, hw=(8, 8)):
     """(log time, topic, type, message dict) in time order."""
+    FRAMES = frames  # noqa: N806 - the module constant, overridable for benchmarks
     out = []
     rounds = 2 if variant == "gap" else 1
     for r in range(rounds):
@@ -86,7 +88,7 @@ def messages(variant: str):
             if variant == "big":
                 img = pixels(0, kk, 16, 12)
             else:
-                img = pixels(0, kk)
+                img = pixels(0, kk, *hw)
             enc, data, h, w = "rgb8", img, img.shape[0], img.shape[1]
             if variant == "bgr":
                 enc, data = "bgr8", img[:, :, ::-1]
@@ -104,7 +106,7 @@ def messages(variant: str):
             tw = t + 30 * MS
             buf = io.BytesIO()
             fmt = "jpeg" if variant == "jpeg" else "png"
-            Image.fromarray(pixels(1, kk)).save(buf, format="JPEG" if fmt == "jpeg" else "PNG", quality=95)
+            Image.fromarray(pixels(1, kk, *hw)).save(buf, format="JPEG" if fmt == "jpeg" else "PNG", quality=95)
             out.append((tw, "/cam/wrist/image_raw/compressed", "sensor_msgs/msg/CompressedImage", {
                 "header": header(tw, "wrist"), "format": fmt, "data": buf.getvalue(),
             }))
@@ -127,9 +129,9 @@ def messages(variant: str):
     return out
 
 
-def write_file(path: str, msgs) -> None:
+def write_file(path: str, msgs, chunk_size: int = 16 * 1024) -> None:
     with open(path, "wb") as f:
-        w = Writer(f, chunk_size=16 * 1024)
+        w = Writer(f, chunk_size=chunk_size)
         schemas = {}
         for t, topic, typ, msg in msgs:
             if typ not in schemas:
@@ -154,8 +156,8 @@ METADATA = """rosbag2_bagfile_information:
 """
 
 
-def write(out: str, variant: str = "good") -> None:
-    msgs = messages(variant)
+def write(out: str, variant: str = "good", frames: int = FRAMES, hw=(8, 8)) -> None:
+    msgs = messages(variant, frames, hw)
     if variant == "dir":
         os.makedirs(out, exist_ok=True)
         name = os.path.basename(os.path.normpath(out))
@@ -165,7 +167,7 @@ def write(out: str, variant: str = "good") -> None:
         with open(os.path.join(out, "metadata.yaml"), "w") as f:
             f.write(METADATA.format(t0=T0, count=len(msgs), name=name))
         return
-    write_file(out, msgs)
+    write_file(out, msgs, 16 * 1024 if hw == (8, 8) else 4 << 20)
     if variant == "truncated":
         size = os.path.getsize(out)
         with open(out, "r+b") as f:
@@ -176,8 +178,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("out")
     ap.add_argument("--variant", default="good", choices=["good", "gap", "dir", "truncated", "bgr", "mono", "jpeg", "big"])
+    ap.add_argument("--frames", type=int, default=FRAMES, help="front-camera frames (10 Hz)")
+    ap.add_argument("--hw", default="8x8", help="camera frame size HxW")
     a = ap.parse_args()
-    write(a.out, a.variant)
+    h, w = (int(x) for x in a.hw.split("x"))
+    write(a.out, a.variant, a.frames, (h, w))
 
 
 if __name__ == "__main__":
