@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# The whole HEETR pipeline at toy scale on a fresh machine, in minutes on a 2-core CPU:
-#   setup -> collect (MD videos, MS demos, target demos) -> pretrain -> finetune -> eval.
-# It shows the real pipeline (real MuJoCo, real MCAP files, real training) on tiny data and tiny
-# models; it claims nothing about the paper's numbers (see docs/RESULTS.md for those).
+# The whole HEETR pipeline on a fresh machine, on the cpu-budget recipe of Figure 2, in minutes on
+# a 2-core CPU after the first build:
+#   setup -> collect (MD videos of the 42 ML45 train tasks other than the MS ones, MS demos of
+#   the 3 MS tasks, door-lock target demos) -> pretrain HEETR -> fine-tune on door-lock -> eval
+#   on held-out test starts, beside the scripted expert on the same starts.
+# It shows the real pipeline (real MuJoCo, real MCAP files, real training) at a budget small
+# enough for a laptop; docs/RESULTS.md ("The demo") says what it scored and how long it took.
 #
 #   scripts/demo.sh [--out DIR]        # default DIR: demo-out
 #
@@ -15,7 +18,7 @@ OUT="demo-out"
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) OUT="$2"; shift 2 ;;
-    -h|--help) sed -n 2,11p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,14p "$0"; exit 0 ;;
     *) echo "demo.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -28,14 +31,15 @@ step "setup: Python env server (apt GL libraries + .venv) and the heetr binary"
 scripts/setup_python.sh --no-dev
 TARGET="${CARGO_TARGET_DIR:-target}"
 case "$TARGET" in /*) ;; *) TARGET="$ROOT/$TARGET" ;; esac
-HEETR="$TARGET/debug/heetr"
+HEETR="$TARGET/release/heetr"
 if [ ! -x "$HEETR" ]; then
-  echo "building heetr for the first time: this compiles burn, about 20 minutes on 2 cores"
+  echo "building heetr (release) for the first time: this compiles burn, about 20 minutes on 2 cores"
   echo "(cargo names each crate as it compiles it; later builds are incremental)"
 fi
-# The dev profile builds every dependency at opt-level 3 and shares artifacts with the tests.
+# Release: the training steps run 1.8x faster than in the dev profile the tests use.
 # Not -q: a first build is long, and its progress is worth seeing.
-cargo build -p heetr-cli
+cargo build --release -p heetr-cli
+T0=$(date +%s)
 DATA="$OUT/data/metaworld"
 
 # train KIND RUN_DIR ARGS...: `heetr KIND --out RUN_DIR ARGS...`, safe to rerun. The demo
@@ -74,32 +78,45 @@ train() {
   fi
 }
 
-step "collect: MD videos (video only) of two pretraining tasks"
-"$HEETR" collect metaworld --tasks reach,drawer-close --episodes 3 --modalities video \
-  --only-successful --out "$DATA/md-pretrain"
-step "collect: MS demos (video + proprio + action) of two other pretraining tasks"
-"$HEETR" collect metaworld --tasks door-open,drawer-open --episodes 3 --only-successful \
+MS_TASKS=pick-out-of-hole,door-open,pick-place-wall
+PRE_STEPS=${HEETR_DEMO_PRETRAIN_STEPS:-1000}
+step "collect: MD videos (video only), one of each of the 42 ML45 train tasks other than the MS ones"
+"$HEETR" collect metaworld --benchmark ml45-train --exclude "$MS_TASKS" --episodes 1 \
+  --modalities video --only-successful --workers 2 --out "$DATA/md-pretrain"
+step "collect: MS demos (video + proprio + action) of the three MS tasks"
+"$HEETR" collect metaworld --tasks "$MS_TASKS" --episodes 15 --only-successful --workers 2 \
   --out "$DATA/ms-pretrain"
-step "collect: target-task demos (door-lock)"
-"$HEETR" collect metaworld --tasks door-lock --episodes 5 --only-successful --out "$DATA/target"
+step "collect: target-task demos (door-lock, train starts)"
+"$HEETR" collect metaworld --tasks door-lock --episodes 25 --only-successful --workers 2 \
+  --out "$DATA/target"
 "$HEETR" data info "$DATA/target"
 
-step "pretrain HEETR (MD p=0.3 with the video loss, MS p=0.7 with action + video), tiny config"
-train pretrain "$OUT/runs/pretrain" --config configs/metaworld/pretrain-heetr-tiny.toml \
-  --set "datasets.0.path=$DATA/md-pretrain" --set "datasets.1.path=$DATA/ms-pretrain"
+step "pretrain HEETR: MD p=0.3 (video loss), MS p=0.7 (action + video), $PRE_STEPS steps (cpu-budget config)"
+train pretrain "$OUT/runs/pretrain" --config configs/metaworld/pretrain-heetr-cpu.toml \
+  --set "datasets.0.path=$DATA/md-pretrain" --set "datasets.1.path=$DATA/ms-pretrain" \
+  --set "train.steps=$PRE_STEPS"
 
-step "finetune on the 5 shortest door-lock demos (encoder frozen, last block trains)"
-train finetune "$OUT/runs/finetune" --config configs/metaworld/finetune-tiny.toml \
-  --init "$OUT/runs/pretrain" --set "datasets.0.path=$DATA/target"
+step "finetune on the 25 door-lock demos (encoder frozen: training runs on the embedding cache)"
+train finetune "$OUT/runs/finetune" --config configs/metaworld/finetune-cpu.toml \
+  --init "$OUT/runs/pretrain" --set "datasets.0.path=$DATA/target" \
+  --set datasets.0.filter.shortest=25
 
-step "eval in MuJoCo: 4 episodes on held-out test variations, goal from the expert"
-"$HEETR" eval --checkpoint "$OUT/runs/finetune" --task door-lock --episodes 4 --max-steps 150 \
-  --video 2 --out "$OUT/eval"
-"$HEETR" eval --policy expert --task door-lock --episodes 4 --max-steps 150 --out "$OUT/eval-expert"
+step "eval in MuJoCo: 10 episodes from held-out test starts, goal from the expert; the expert on the same starts"
+"$HEETR" eval --checkpoint "$OUT/runs/finetune" --task door-lock --episodes 10 --max-steps 250 \
+  --workers 2 --video 3 --out "$OUT/eval"
+"$HEETR" eval --policy expert --task door-lock --episodes 10 --max-steps 250 --workers 2 \
+  --out "$OUT/eval-expert"
 
-step "done"
+step "done in $(( $(date +%s) - T0 )) s after the build"
+rate() { # "successes/episodes (rate %)" of a results.json
+  "$PY" -c 'import json, sys
+g = json.load(open(sys.argv[1]))["groups"][0]
+print("%d/%d (%.0f %%)" % (g["successes"], g["episodes_run"], 100 * g["success_rate"]))' "$1"
+}
+PY="${HEETR_PYTHON:-$ROOT/.venv/bin/python}"
+echo "door-lock, 10 held-out test starts: HEETR $(rate "$OUT/eval/results.json"), the scripted expert $(rate "$OUT/eval-expert/results.json")"
+echo "watch it:     $OUT/eval/*.gif (goal on the left)"
 echo "datasets:     $DATA/{md-pretrain,ms-pretrain,target}  (inspect: heetr data info DIR)"
 echo "loss curves:  $OUT/runs/pretrain/loss.png  $OUT/runs/finetune/loss.png"
-echo "eval results: $OUT/eval/results.json  (expert upper bound: $OUT/eval-expert/results.json)"
-echo "videos:       $OUT/eval/*.gif (goal on the left)"
-echo "A tiny model trained for seconds is not expected to succeed; the numbers that mean something are in docs/RESULTS.md."
+echo "eval results: $OUT/eval/results.json  (expert: $OUT/eval-expert/results.json)"
+echo "What this budget scores over seeds, and the paper's experiments: docs/RESULTS.md."

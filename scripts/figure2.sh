@@ -8,17 +8,20 @@
 # Steps: collect (reused when already there) -> write DIR/figure2.toml (the sweep spec) ->
 # `heetr sweep run` (pretrain HEETR = MD video p=0.3 + MS p=0.7, and HEETR (no video) = MS only;
 # then per target task x demos x method x seed one training + eval cell) -> aggregate
-# (DIR/figure2.csv, DIR/figure2.json) -> plot (DIR/figure2.png, DIR/figure2.svg).
+# (DIR/figure2.csv, .json, .md with the paired comparisons, and the plot DIR/figure2.png, drawn
+# by `heetr sweep aggregate`).
 #
 # Budgets:
 #   tiny   1 target task (door-lock), 5 demos, 2 cells (no pretraining, HEETR), tiny model and
 #          10-step runs, 2 eval episodes of at most 40 steps: a smoke test of minutes.
-#   cpu    door-lock and box-close, 10 demos, all three methods, 3 seeds, the *-cpu configs (small
-#          GroupNorm encoder, proprio fed): 1,000 pretraining steps of 16 windows, fine-tuning 2,000
-#          steps with the encoder frozen on the embedding cache, training from scratch 400 steps
-#          (its encoder trains: ~30x dearer per step), 10 eval episodes of <= 250 steps, 2 jobs at
-#          a time (-j 2, one rayon thread each: 1.5-1.7x the throughput of one 2-thread job); designed
-#          for <= 90 min on 2 cores, collection included (docs/RESULTS.md says what it took).
+#   cpu    the paper's five target tasks at 5, 10 and 25 demos (the N shortest of 25), all three
+#          methods, 3 seeds, the *-cpu configs (small GroupNorm encoder, proprio fed). MD = 20
+#          videos of each of the 42 ML45 train tasks other than the three MS ones (840, as the
+#          paper builds it; 18.7x the 45 MS demos); 1,000 pretraining steps of 16 windows,
+#          fine-tuning 2,000 steps with the encoder frozen on the embedding cache, training from
+#          scratch 400 steps (its encoder trains: ~30x dearer per step), 10 eval episodes of
+#          <= 250 steps on test starts, 2 jobs at a time (-j 2, one rayon thread each: 1.5-1.7x
+#          the throughput of one 2-thread job). docs/RESULTS.md says what it took.
 #   paper  5 target tasks x {5,10,25,50,75} demos x 3 methods x 10 seeds, configs/metaworld/*.toml
 #          (15 epochs pretraining, 10 epochs of 500 batches of 256 windows of length 30 at lr 5e-4
 #          per cell), 50 eval episodes: a cluster job (`--launcher slurm --device cuda -- --gpus 1 ...`
@@ -77,7 +80,8 @@ case "$BUDGET" in
     SFX=-tiny; PRE_STEPS=10; CELL_STEPS=10; EPISODES=2; MAX_STEPS=40
     STEPSET='"train.checkpoint_every=10", "train.validate_every=10", "train.health_every=10"' ;;
   cpu)
-    TASKS='"door-lock-v3", "box-close-v3"'; DEMOS='10'; NSEEDS=${SEEDS:-3}
+    TASKS='"door-lock-v3", "door-unlock-v3", "hand-insert-v3", "bin-picking-v3", "box-close-v3"'
+    DEMOS='5, 10, 25'; NSEEDS=${SEEDS:-3}
     METHODS='"no-pretraining", "no-video", "heetr"'; PRETRAINS="heetr no-video"
     SFX=-cpu; PRE_STEPS=""; CELL_STEPS=""; EPISODES=10; MAX_STEPS=250; STEPSET=""
     [ "$LAUNCHER" = slurm ] || PAR=${PAR:-2} ;;
@@ -96,6 +100,9 @@ if [ -n "$TASKS_OPT" ]; then
     TASKS="${TASKS:+$TASKS, }\"$t\""
   done
 fi
+# The target tasks as `heetr collect --tasks` takes them (the same list the grid uses).
+TARGETS=$(echo "$TASKS" | tr -d '" ')
+MS_TASKS=pick-out-of-hole,door-open,pick-place-wall
 PAR=${PAR:-1}
 [[ $PAR =~ ^[1-9][0-9]*$ ]] || { echo "figure2.sh: -j must be a positive integer (got '$PAR')" >&2; exit 2; }
 PRE_STEPS=${PRE_OPT:-$PRE_STEPS}; CELL_STEPS=${CELL_OPT:-$CELL_STEPS}
@@ -108,13 +115,14 @@ if [ "$PLOT_ONLY" = 0 ]; then
   C=("$HEETR" collect metaworld --only-successful --workers "${HEETR_COLLECT_WORKERS:-2}" --python "$PY")
   case "$BUDGET" in
     tiny)
-      "${C[@]}" --tasks door-lock --episodes 5 --max-steps 200 --out "$DATA/target"
+      "${C[@]}" --tasks "$TARGETS" --episodes 5 --max-steps 200 --out "$DATA/target"
       "${C[@]}" --tasks door-open --episodes 3 --max-steps 200 --out "$DATA/ms-pretrain"
       "${C[@]}" --tasks reach --episodes 3 --max-steps 200 --modalities video --out "$DATA/md-pretrain" ;;
     cpu)
-      "${C[@]}" --tasks door-lock,box-close --episodes 10 --out "$DATA/target"
-      "${C[@]}" --tasks pick-out-of-hole,door-open,pick-place-wall --episodes 15 --out "$DATA/ms-pretrain"
-      "${C[@]}" --benchmark ml45-train --episodes 3 --modalities video --out "$DATA/md-pretrain" ;;
+      "${C[@]}" --tasks "$TARGETS" --episodes 25 --out "$DATA/target"
+      "${C[@]}" --tasks "$MS_TASKS" --episodes 15 --out "$DATA/ms-pretrain"
+      "${C[@]}" --benchmark ml45-train --exclude "$MS_TASKS" --episodes "${HEETR_MD_PER_TASK:-20}" \
+        --modalities video --out "$DATA/md-pretrain" ;;
     paper)
       "${C[@]}" --preset figure2 --out "$DATA" ;;
   esac
@@ -130,6 +138,10 @@ PSET=$(steps_set "$PRE_STEPS"); CSET=$(steps_set "$CELL_STEPS")
 {
   echo "# Written by scripts/figure2.sh --budget $BUDGET; rerun the script to regenerate."
   echo "out = \"$OUT\""
+  case "$METHODS" in
+    *no-video*) echo 'paired = [["heetr", "no-video"], ["heetr", "no-pretraining"], ["no-video", "no-pretraining"]]' ;;
+    *) echo 'paired = [["heetr", "no-pretraining"]]' ;;
+  esac
   echo "heetr = \"$HEETR\""
   for p in $PRETRAINS; do
     echo
@@ -194,10 +206,3 @@ echo "sweep spec: $SPEC"
 # ---------------------------------------------------------------- aggregate + plot
 step "aggregate + plot"
 aggregate "$SPEC"
-if "$PY" -c 'import matplotlib' 2>/dev/null; then
-  "$PY" scripts/plot_figure2.py "$OUT/figure2.json" --out "$OUT/figure2"
-else
-  echo "matplotlib missing in $PY: pip install -r python/requirements-dev.txt, then" >&2
-  echo "  $PY scripts/plot_figure2.py $OUT/figure2.json --out $OUT/figure2" >&2
-  exit 3
-fi

@@ -25,12 +25,12 @@ echo "   took $(( $(date +%s) - t0 )) s"
 n=$(ls "$W"/local/cells/*/results.json | wc -l)
 [ "$n" = 2 ] || { echo "expected 2 cell results, got $n"; exit 1; }
 grep -q '^door-lock-v3,5,heetr,' "$W/local/figure2.csv" || { cat "$W/local/figure2.csv"; exit 1; }
-[ -s "$W/local/figure2.png" ] && [ -s "$W/local/figure2.svg" ] || { echo "no plot"; exit 1; }
+[ -s "$W/local/figure2.png" ] || { echo "no plot"; exit 1; }
 before=$(stat -c %Y "$W"/local/cells/*/results.json | md5sum)
 out=$("$HEETR" sweep run "$W/local/figure2.toml")
 echo "$out" | grep -q '0 ran, 3 skipped (already done), 0 failed' || { echo "rerun: $out"; exit 1; }
 [ "$(stat -c %Y "$W"/local/cells/*/results.json | md5sum)" = "$before" ] || { echo "rerun rewrote results"; exit 1; }
-echo "   ok: 2 cells, figure2.csv/png/svg, idempotent rerun"
+echo "   ok: 2 cells, figure2.csv/png, idempotent rerun"
 
 echo "== tiny budget, slurm launcher"
 SD=${HEETR_SLURM_DIR:-/tmp/heetr-slurm}

@@ -29,6 +29,8 @@ pub enum Preset {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SplitArg {
     Train,
+    /// Validation starts (for val demos: action MSE on held-out demos when choosing).
+    Val,
     Test,
 }
 
@@ -66,6 +68,10 @@ pub struct MetaworldArgs {
     /// All tasks of a benchmark split: ml45-train, ml45-test, ml10-train, ml10-test, all.
     #[arg(long, conflicts_with = "preset")]
     pub benchmark: Option<String>,
+    /// Tasks of --benchmark to leave out, comma separated (e.g. the MS tasks, so an MD set is
+    /// the paper's "other 42").
+    #[arg(long, value_delimiter = ',', requires = "benchmark")]
+    pub exclude: Vec<String>,
     /// Episodes per task (kept episodes: successes only with --only-successful).
     #[arg(long, default_value_t = 10, conflicts_with = "preset")]
     pub episodes: u32,
@@ -136,6 +142,7 @@ pub fn run(cmd: CollectCmd) -> Result<()> {
         CollectCmd::Metaworld(a) => CollectSpec {
             tasks: a.tasks,
             benchmark: a.benchmark,
+            exclude: a.exclude,
             preset: a.preset.map(|p| match p {
                 Preset::Figure2 => heetr_collect::Preset::Figure2,
             }),
@@ -178,6 +185,7 @@ fn common(suite: Suite, c: CommonArgs) -> CollectSpec {
         suite,
         tasks: Vec::new(),
         benchmark: None,
+        exclude: Vec::new(),
         preset: None,
         episodes: 0,
         modalities: Vec::new(),
@@ -192,6 +200,7 @@ fn common(suite: Suite, c: CommonArgs) -> CollectSpec {
         max_steps: 0,
         split: match c.split {
             SplitArg::Train => Split::Train,
+            SplitArg::Val => Split::Val,
             SplitArg::Test => Split::Test,
         },
         python: c.python,

@@ -20,6 +20,9 @@ pub enum GoalArg {
 pub enum SplitArg {
     /// Held-out starts, disjoint from the demos' (the protocol of every reported number).
     Test,
+    /// Validation starts, disjoint from train and test: for every choice (recipe, steps,
+    /// checkpoint), so that the test starts are used only for the numbers reported.
+    Val,
     /// The starts the demos were collected from (episode i of `heetr collect` is train
     /// variation i): does the policy reproduce what it was trained on?
     Train,
@@ -121,6 +124,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         success_hold: args.success_hold,
         split: match args.split {
             SplitArg::Test => heetr_env::Split::Test,
+            SplitArg::Val => heetr_env::Split::Val,
             SplitArg::Train => heetr_env::Split::Train,
         },
         first_variation: args.first_variation,

@@ -116,6 +116,15 @@ pub(crate) fn metaworld(
             let mut tasks = Vec::new();
             if let Some(b) = &args.benchmark {
                 tasks = bench(b)?;
+                for t in &args.exclude {
+                    let t = resolve(t.trim())?;
+                    if !tasks.contains(&t) {
+                        return Err(CollectError::Input(format!(
+                            "--exclude {t}: not a task of --benchmark {b}"
+                        )));
+                    }
+                    tasks.retain(|x| x != &t);
+                }
             }
             for t in &args.tasks {
                 let t = resolve(t.trim())?;

@@ -29,6 +29,8 @@ pub struct CollectSpec {
     pub tasks: Vec<String>,
     /// All tasks of a benchmark the server lists (`ml45-train`, `paper`, ...), before `tasks`.
     pub benchmark: Option<String>,
+    /// Tasks of `benchmark` to leave out (as written; resolved like `tasks`).
+    pub exclude: Vec<String>,
     /// Meta-World only: the paper's datasets instead of `tasks`/`episodes`/`modalities`; implies
     /// `only_successful`.
     pub preset: Option<Preset>,

@@ -20,6 +20,7 @@ fn spec(suite: Suite, out: &Path) -> CollectSpec {
         suite,
         tasks: vec!["door-lock".into()],
         benchmark: None,
+        exclude: Vec::new(),
         preset: None,
         episodes: 2,
         modalities: vec![Modality::Video, Modality::Proprio, Modality::Action],

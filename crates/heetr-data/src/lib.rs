@@ -24,6 +24,7 @@ mod schema;
 mod writer;
 
 pub mod cache;
+pub mod chart;
 pub mod dataset;
 pub mod fixtures;
 pub mod preview;

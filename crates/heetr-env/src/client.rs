@@ -113,10 +113,12 @@ pub struct Hello {
     pub gl_backend: String,
 }
 
-/// Variation split: training demos and evaluation draw from disjoint sequences.
+/// Variation split: three disjoint seeded sequences of starts. Train for demos, val for every
+/// choice (recipe, steps, checkpoint), test only for the numbers reported.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Split {
     Train,
+    Val,
     Test,
 }
 
@@ -124,6 +126,7 @@ impl Split {
     pub fn as_str(self) -> &'static str {
         match self {
             Split::Train => "train",
+            Split::Val => "val",
             Split::Test => "test",
         }
     }

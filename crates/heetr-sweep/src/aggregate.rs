@@ -1,12 +1,14 @@
 //! Per task x demos x method: mean and sample std of the cells' success rates over seeds,
-//! written as `<name>.csv`, `<name>.json` and a markdown table `<name>.md` (with the spec's
-//! `[reference]` numbers as a last column when it has them).
+//! written as `<name>.csv`, `<name>.json`, a markdown table `<name>.md` (with the spec's
+//! `[reference]` numbers as a last column when it has them, and the spec's paired comparisons)
+//! and the figure `<name>.png` (`plot.rs`).
 
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
 use crate::error::{Result, SweepError};
+use crate::paired::{compare_all, Comparison};
 use crate::spec::{Job, JobKind, ReferenceSpec, Spec};
 use crate::write_atomic;
 
@@ -50,6 +52,8 @@ pub struct Figure {
     pub points: Vec<Point>,
     /// Published numbers per task (the spec's `[reference]`).
     pub reference: Option<ReferenceSpec>,
+    /// The spec's `paired` comparisons (a minus b on the same starts and seeds).
+    pub paired: Vec<Comparison>,
 }
 
 /// What aggregation reads from a cell's eval report.
@@ -187,6 +191,7 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
         checkpoint: labels,
         points,
         reference: spec.reference.clone(),
+        paired: compare_all(spec, jobs)?,
     })
 }
 
@@ -292,10 +297,11 @@ pub fn markdown(fig: &Figure) -> String {
              a policy that always acts 0.\n",
         );
     }
+    md.push_str(&crate::paired::markdown(&fig.paired));
     md
 }
 
-/// Writes `<dir>/<name>.csv`, `<dir>/<name>.json` and `<dir>/<name>.md`; returns their paths.
+/// Writes `<dir>/<name>.csv`, `.json`, `.md` and the figure `.png`; returns their paths.
 pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
     let mut csv = String::from(
         "task,demos,method,label,mean,std,n,seeds,missing_seeds,action_mse_mean,action_mse_std,zero_action_mse\n",
@@ -323,7 +329,7 @@ pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
             fmt(p.zero_action_mse)
         ));
     }
-    let paths: Vec<PathBuf> = ["csv", "json", "md"]
+    let paths: Vec<PathBuf> = ["csv", "json", "md", "png"]
         .iter()
         .map(|ext| dir.join(format!("{}.{ext}", fig.name)))
         .collect();
@@ -333,6 +339,7 @@ pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
         &serde_json::to_vec_pretty(fig).expect("serializable"),
     )?;
     write_atomic(&paths[2], markdown(fig).as_bytes())?;
+    crate::plot::draw(fig, &paths[3])?;
     Ok(paths)
 }
 
@@ -385,6 +392,7 @@ mod tests {
                 label: "paper".into(),
                 success: [("Lift".to_string(), 0.976), ("Stack".to_string(), 0.84)].into(),
             }),
+            paired: vec![],
         };
         let md = markdown(&fig);
         let lines: Vec<&str> = md.lines().collect();
@@ -430,7 +438,8 @@ mod tests {
             [
                 "robosuite_table.csv",
                 "robosuite_table.json",
-                "robosuite_table.md"
+                "robosuite_table.md",
+                "robosuite_table.png"
             ]
         );
         assert_eq!(std::fs::read_to_string(&paths[2]).unwrap(), md);

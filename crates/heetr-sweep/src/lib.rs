@@ -5,6 +5,8 @@
 
 pub mod aggregate;
 mod error;
+pub mod paired;
+pub mod plot;
 pub mod run;
 pub mod slurm;
 pub mod spec;

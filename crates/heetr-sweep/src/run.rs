@@ -271,13 +271,25 @@ pub fn run_local(
                         outcome.lock().unwrap().skipped.push(job.id.clone());
                         continue;
                     }
-                    report(&format!("start  {} (log {})", job.id, job.log.display()));
+                    report(&format!(
+                        "start  {} at {} (load {}; log {})",
+                        job.id,
+                        clock(),
+                        load_average(),
+                        job.log.display()
+                    ));
+                    let t0 = std::time::Instant::now();
                     match run_job(jobs, i, heetr) {
                         Ok(Outcome::Skipped) => {
                             outcome.lock().unwrap().skipped.push(job.id.clone())
                         }
                         Ok(Outcome::Succeeded) => {
-                            report(&format!("done   {}", job.id));
+                            report(&format!(
+                                "done   {} in {:.1} s (load {})",
+                                job.id,
+                                t0.elapsed().as_secs_f64(),
+                                load_average()
+                            ));
                             outcome.lock().unwrap().succeeded.push(job.id.clone())
                         }
                         Ok(Outcome::Failed(f)) => {
@@ -301,4 +313,20 @@ pub fn run_local(
         }
     }
     Ok(outcome.into_inner().unwrap())
+}
+
+/// The 1, 5 and 15 minute load averages, so a log shows whether the machine was idle.
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Seconds since the Unix epoch (UTC), the clock the sweep log's times are in.
+fn clock() -> String {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    format!("{t:.0}")
 }

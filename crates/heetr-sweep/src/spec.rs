@@ -34,6 +34,8 @@
 //! max_steps = 500
 //! args = ["--seed", "{seed}"]
 //!
+//! paired = [["heetr", "no-video"]]  # optional, top level: a minus b on the same starts and seeds
+//!
 //! [reference]                        # optional: published numbers, a column of the .md table
 //! label = "paper"
 //! success = { door-lock-v3 = 0.9 }   # per task, a fraction in [0, 1]
@@ -68,6 +70,10 @@ pub struct Spec {
     pub eval: EvalSpec,
     #[serde(default)]
     pub reference: Option<ReferenceSpec>,
+    /// Method pairs `[a, b]` compared on the same starts and seeds (a minus b, with intervals;
+    /// `paired.rs`). A top-level key: write it before the first table.
+    #[serde(default)]
+    pub paired: Vec<[String; 2]>,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -252,6 +258,22 @@ impl Spec {
                         "grid.methods: {m:?} is not a [[method]] name (have {methods:?})"
                     )));
                 }
+            }
+        }
+        let selected: BTreeSet<&str> = self.methods().iter().map(|m| m.name.as_str()).collect();
+        for pair in &self.paired {
+            for m in pair {
+                if !selected.contains(m.as_str()) {
+                    return Err(bad(format!(
+                        "paired: {m:?} is not a method of the grid (have {selected:?})"
+                    )));
+                }
+            }
+            if pair[0] == pair[1] {
+                return Err(bad(format!(
+                    "paired: {:?} is compared with itself",
+                    pair[0]
+                )));
             }
         }
         for t in &self.grid.tasks {

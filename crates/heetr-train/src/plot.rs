@@ -1,10 +1,9 @@
 //! The loss-curve PNG of a run: one line per training loss (`dataset/loss`, moving average),
-//! validation losses as dots, log-scale y axis. Drawn with plotters in DejaVu Sans (embedded, so
-//! no system fonts are needed) and written by heetr-data's PNG writer, the project's one.
+//! validation losses as dots, log-scale y axis. Drawn with plotters in the project's chart style
+//! (`heetr_data::chart`) and written by heetr-data's PNG writer, the project's one.
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::OnceLock;
 
 use plotters::prelude::*;
 
@@ -13,16 +12,7 @@ use crate::error::{Result, TrainError};
 const W: u32 = 900;
 const H: u32 = 520;
 
-const COLORS: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(23, 190, 207),
-];
+const COLORS: [RGBColor; 8] = heetr_data::chart::PALETTE;
 
 /// Loss name -> (step, value) for values that can go on a log axis.
 type Curves = BTreeMap<String, Vec<(f64, f64)>>;
@@ -74,17 +64,6 @@ fn smooth(v: &[(f64, f64)]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// The embedded font, registered with plotters once per process.
-fn font() -> std::result::Result<(), String> {
-    static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-            .is_ok()
-    });
-    ok.then_some(())
-        .ok_or_else(|| "the embedded DejaVu Sans font did not load".into())
-}
-
 /// Step range and loss range (a decade around a flat curve; 1e-3..1 with nothing to draw).
 fn bounds(series: &[Series]) -> (f64, f64, f64) {
     let (mut x_max, mut lo, mut hi) = (1.0f64, f64::INFINITY, 0.0f64);
@@ -103,7 +82,7 @@ fn bounds(series: &[Series]) -> (f64, f64, f64) {
 }
 
 fn render(train: &Curves, val: &Curves) -> std::result::Result<Vec<u8>, String> {
-    font()?;
+    heetr_data::chart::register_font()?;
     let e = |e: &dyn std::fmt::Display| e.to_string();
     let series: Vec<Series> = train
         .iter()

@@ -3,10 +3,11 @@
 Choices (docs/ENV_PROTOCOL.md, sim-facts.md section 3):
 - a variation is one frozen `rand_vec` (the object/goal placement), selected with `set_task`;
   `reset(seed=...)` is ignored by Meta-World and never used;
-- the variations of a task form two infinite, seeded sequences, split "train" and split
-  "test". Their first 50 are exactly `metaworld.ML1(task, seed=0).train_tasks` and
-  `.test_tasks` (benchmark seed 0, ML1's seed+1 for test); index 50 and on continue the same
-  random stream, so a task can have more than 50 demos without reusing a placement;
+- the variations of a task form three infinite, seeded sequences, splits "train", "test" and
+  "val". The first 50 of train and test are exactly `metaworld.ML1(task, seed=0).train_tasks`
+  and `.test_tasks` (benchmark seed 0, ML1's seed+1 for test); val is the same draw seeded 2;
+  index 50 and on continue the same random stream, so a task can have more than 50 demos
+  without reusing a placement;
 - images are rendered with one `mujoco.Renderer` per env (several cameras), after the speed fix
   (no MSAA, no shadows, no reflections), and turned upright: a camera whose image-up vector
   points down (all `corner*` cameras) is rotated 180 degrees, `img[::-1, ::-1]`;
@@ -38,7 +39,9 @@ PROPRIO_NAMES = [
 ]
 ACTION_NAMES = ["dx", "dy", "dz", "gripper"]
 BENCHMARK_SEED = 0
-SPLIT_SEEDS = {"train": BENCHMARK_SEED, "test": BENCHMARK_SEED + 1}  # as ML1(name, seed)
+# train and test as ML1(name, seed); val is a third stream of the same draw (the seed after
+# test's), so no choice made on val ever sees a test start (python/tests/test_splits.py).
+SPLIT_SEEDS = {"train": BENCHMARK_SEED, "test": BENCHMARK_SEED + 1, "val": BENCHMARK_SEED + 2}
 
 
 def benchmarks() -> dict[str, list[str]]:
@@ -75,7 +78,7 @@ def variation_tasks(task: str, split: str, count: int) -> list:
     many resets as needed, so the first 50 equal ML1(task, seed=0).{train,test}_tasks.
     """
     if split not in SPLIT_SEEDS:
-        raise EnvError("bad_request", f"unknown split {split!r}; use 'train' or 'test'")
+        raise EnvError("bad_request", f"unknown split {split!r}; use 'train', 'val' or 'test'")
     key = (task, split)
     cached = _VARIATION_CACHE.get(key)
     if cached is not None and len(cached) >= count:

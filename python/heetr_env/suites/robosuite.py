@@ -7,8 +7,8 @@ Choices (docs/ENV_PROTOCOL.md, section "robosuite"):
 - a variation is the seed of robosuite's own generator (`env.rng`, shared by the placement
   sampler and the robot's initial-joint noise): variation `i` of split `s` seeds it with
   `SeedSequence([SPLIT_KEYS[s], i])`, written into the generator in place before a soft reset,
-  so the same (task, split, index) gives the same initial state in any process, and the train
-  and test streams are disjoint seed streams;
+  so the same (task, split, index) gives the same initial state in any process, and the train,
+  val (key 2) and test streams are disjoint seed streams;
 - one hard reset right after `make` (it rebuilds the sim with the fast-render XML: no MSAA, no
   shadows, no reflections), then soft resets only (`hard_reset = False`);
 - images come from robosuite's own offscreen renderer with `IMAGE_CONVENTION = "opencv"`, which
@@ -56,7 +56,8 @@ PROPRIO_NAMES = [
     "gripper_q0", "gripper_q1",
 ]
 ACTION_NAMES = ["dx", "dy", "dz", "dax", "day", "daz", "gripper"]
-SPLIT_KEYS = {"train": 0, "test": 1}
+SPLIT_KEYS = {"train": 0, "test": 1, "val": 2}
+# Unchanged since before val existed (resume compares it): val's key 2 is in `split_key`.
 SEED_SCHEME = "numpy SeedSequence([split_key, index]); split_key train=0 test=1"
 
 _imported = {}
@@ -110,7 +111,7 @@ def fast_render_xml(xml: str) -> str:
 
 def variation_seed(split: str, index: int) -> np.random.SeedSequence:
     if split not in SPLIT_KEYS:
-        raise EnvError("bad_request", f"unknown split {split!r}; use 'train' or 'test'")
+        raise EnvError("bad_request", f"unknown split {split!r}; use 'train', 'val' or 'test'")
     return np.random.SeedSequence([SPLIT_KEYS[split], index])
 
 
