@@ -166,12 +166,14 @@ pub fn run(cmd: CollectCmd) -> Result<()> {
             ..common(Suite::Robosuite, a.common)
         },
     };
-    let bar = Bar::new("episodes");
-    let mut summary = heetr_collect::collect(&spec, &bar)?;
+    // Ctrl-C / SIGTERM: the episodes in flight are dropped, exit 130 / 143 ("stopped by ...").
+    let bar = Bar::new("episodes").stop_on_signals();
+    let mut summary = heetr_collect::collect(&spec, &bar).map_err(|e| bar.report(e))?;
     print(&summary);
     if let Some(err) = summary.error.take() {
         return Err(err.into());
     }
+    // Under the dataset locks, which the summary holds until it is dropped.
     heetr_collect::index(&summary)?;
     for s in &summary.short {
         eprintln!("warning: {s}");

@@ -50,6 +50,11 @@ pub fn run(cmd: DataCmd) -> Result<()> {
         DataCmd::Info { path, json } => info(&path, json),
         DataCmd::Validate { path, json } => validate_cmd(&path, json),
         DataCmd::Index { path } => {
+            // A writer of the directory like collect and import: not while one of them runs.
+            let _lock = path
+                .is_dir()
+                .then(|| heetr_data::DatasetLock::acquire(&path))
+                .transpose()?;
             let (ds, _) = Dataset::open_reporting(&path, true)?;
             println!(
                 "indexed {} episodes into {}",

@@ -57,7 +57,10 @@ pub fn run(cmd: ImportCmd) -> Result<()> {
                 overwrite: a.overwrite,
                 python: a.python,
             };
-            let summary = heetr_collect::import_robomimic(&spec, &Bar::new("demos"))?;
+            // Ctrl-C / SIGTERM: the demo in flight is dropped, exit 130 / 143.
+            let bar = Bar::new("demos").stop_on_signals();
+            let summary =
+                heetr_collect::import_robomimic(&spec, &bar).map_err(|e| bar.report(e))?;
             print(&summary);
             Ok(())
         }

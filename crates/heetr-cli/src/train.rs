@@ -50,7 +50,7 @@ struct Bar {
 /// SIGTERM (Slurm preemption or time limit, `scancel`) and SIGINT (Ctrl-C) ask the run to
 /// checkpoint at the end of the current step and stop; a second one exits at once. Returns the
 /// number of the signal received, 0 while none.
-fn stop_on_signals() -> Arc<AtomicUsize> {
+pub(crate) fn stop_on_signals() -> Arc<AtomicUsize> {
     use signal_hook::consts::{SIGINT, SIGTERM};
     let got = Arc::new(AtomicUsize::new(0));
     let seen = Arc::new(AtomicBool::new(false));

@@ -8,7 +8,7 @@ mod common;
 use std::path::Path;
 use std::process::Output;
 
-use common::{episodes, fails, heetr, ok, venv_python, venv_python_with};
+use common::{episodes, fails, heetr, ok, stderr, stdout, venv_python, venv_python_with};
 use heetr_data::EpisodeReader;
 
 fn collect(out: &Path, extra: &[&str]) -> Output {
@@ -428,4 +428,264 @@ fn robosuite_bad_input_is_a_clear_error() {
         &["robosuite has no camera 'corner'"],
     );
     assert!(episodes(&out).is_empty());
+}
+
+/// `heetr collect metaworld` of `episodes` door-unlock episodes into `out`, slow enough to be
+/// caught running (150 steps at 48x48 each), started in a process group of its own so that a
+/// signal can be sent to it and its env servers together, as Ctrl-C in a terminal does. With
+/// `ignore_sigint` it starts with SIGINT ignored, as a job started with `&` from a script does
+/// (how `heetr collect` once went on to the end through a SIGINT sent to its group).
+fn spawn_collect(out: &Path, episodes: u32, ignore_sigint: bool) -> std::process::Child {
+    use std::os::unix::process::CommandExt;
+    let args = slow_args(out, episodes);
+    let mut cmd = if ignore_sigint {
+        let mut c = std::process::Command::new("sh");
+        c.args(["-c", "trap '' INT; exec \"$0\" \"$@\"", common::BIN]);
+        c
+    } else {
+        std::process::Command::new(common::BIN)
+    };
+    cmd.args(args)
+        .env_remove("HEETR_PYTHON")
+        .current_dir(common::repo_root())
+        .process_group(0)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    cmd.spawn().expect("spawn heetr collect")
+}
+
+/// The arguments of [`spawn_collect`].
+fn slow_args(out: &Path, episodes: u32) -> Vec<String> {
+    let episodes = episodes.to_string();
+    [
+        "collect",
+        "metaworld",
+        "--tasks",
+        "door-unlock",
+        "--episodes",
+        &episodes,
+        "--max-steps",
+        "150",
+        "--resolution",
+        "48",
+        "--seed",
+        "7",
+        "--out",
+        out.to_str().unwrap(),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// [`spawn_collect`]'s collection run to the end.
+fn slow_collect(out: &Path, episodes: u32) -> Output {
+    let args = slow_args(out, episodes);
+    heetr(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+/// Waits up to `secs` for `n` episode files in `dir` (the run is then mid-collection).
+fn wait_for_episodes(child: &mut std::process::Child, dir: &Path, n: usize, secs: u64) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(secs);
+    while episodes(dir).len() < n {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("heetr collect ended ({status}) before writing {n} episode(s)");
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no {n} episode(s) in {} within {secs} s",
+            dir.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// The child's output once it exits, killing it after `secs`.
+fn finish(mut child: std::process::Child, secs: u64) -> Output {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(secs);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let o = child.wait_with_output().unwrap();
+            panic!(
+                "heetr collect did not stop within {secs} s: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn kill(sig: &str, target: &str) {
+    let st = std::process::Command::new("kill")
+        .args([sig, "--", target])
+        .status()
+        .unwrap();
+    assert!(st.success(), "kill {sig} {target}");
+}
+
+/// Hidden temp files (`.NAME.PID.tmp`) left in `dir`.
+fn temp_files(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect()
+}
+
+#[test]
+fn a_second_writer_is_refused_and_a_killed_writers_lock_does_not_block() {
+    let Some(_py) = venv_python() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ds");
+    let mut first = spawn_collect(&out, 30, false);
+    wait_for_episodes(&mut first, &out, 1, 120);
+    // a second collection into the same directory stops at once and names the first
+    let second = slow_collect(&out, 30);
+    let err = stderr(&second);
+    assert!(!second.status.success(), "{err}");
+    assert!(
+        err.contains("is in use by another writer")
+            && err.contains(&format!("pid {} on ", first.id()))
+            && err.contains("heetr collect metaworld")
+            && err.contains(" UTC"),
+        "{err}"
+    );
+    assert!(!err.contains("No such file or directory"), "{err}");
+    // so does `heetr data index`
+    let index = heetr(&["data", "index", out.to_str().unwrap()]);
+    assert!(!index.status.success());
+    assert!(
+        stderr(&index).contains(&format!("pid {} on ", first.id())),
+        "{}",
+        stderr(&index)
+    );
+    // kill -9 leaves the lock file (and maybe a temp file) behind: neither blocks a rerun
+    kill("-KILL", &first.id().to_string());
+    let _ = first.wait();
+    assert!(out.join(heetr_data::LOCK_FILE).is_file());
+    let done = episodes(&out).len();
+    let stdout = ok(&slow_collect(&out, done as u32 + 1));
+    assert!(
+        stdout.contains(&format!("{} episodes ({done} already there)", done + 1)),
+        "{stdout}"
+    );
+    assert_eq!(temp_files(&out), Vec::<String>::new());
+    ok(&heetr(&["data", "validate", out.to_str().unwrap()]));
+}
+
+#[test]
+fn sigint_and_sigterm_stop_a_collection_cleanly_and_the_rerun_resumes() {
+    let Some(_py) = venv_python() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ds");
+
+    // SIGINT to the whole process group (heetr and its env servers), as Ctrl-C sends it, to a
+    // heetr started with SIGINT ignored
+    let mut run = spawn_collect(&out, 30, true);
+    wait_for_episodes(&mut run, &out, 1, 120);
+    kill("-INT", &format!("-{}", run.id()));
+    let o = finish(run, 60);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    let n = episodes(&out).len();
+    assert!((1..30).contains(&n), "{n} episodes: {err}");
+    assert!(
+        err.contains(&format!(
+            "stopped by SIGINT: {n} of 30 episodes written ({n} by this run)"
+        )) && err.contains("rerun the same command to resume"),
+        "{err}"
+    );
+    assert_eq!(temp_files(&out), Vec::<String>::new(), "{err}");
+    ok(&heetr(&["data", "validate", out.to_str().unwrap()]));
+
+    // SIGTERM to heetr alone (its servers get EOF): the rerun resumes, then stops with 143
+    let mut run = spawn_collect(&out, 30, false);
+    wait_for_episodes(&mut run, &out, n + 1, 120);
+    kill("-TERM", &run.id().to_string());
+    let o = finish(run, 60);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(143), "{err}");
+    let m = episodes(&out).len();
+    assert!((n + 1..30).contains(&m), "{m} episodes after {n}: {err}");
+    assert!(
+        err.contains(&format!(
+            "stopped by SIGTERM: {m} of 30 episodes written ({} by this run)",
+            m - n
+        )),
+        "{err}"
+    );
+    assert_eq!(temp_files(&out), Vec::<String>::new(), "{err}");
+
+    // the same settings resume from there
+    let stdout = ok(&slow_collect(&out, m as u32 + 1));
+    assert!(
+        stdout.contains(&format!("{} episodes ({m} already there)", m + 1)),
+        "{stdout}"
+    );
+    ok(&heetr(&["data", "validate", out.to_str().unwrap()]));
+}
+
+/// A full disk, for real: the dataset directory is a 64 KiB tmpfs in a mount namespace of the
+/// command's own (`unshare`), so the episode's writes fail with ENOSPC. Skipped where no tmpfs
+/// can be mounted (no user namespaces, no root).
+#[test]
+fn a_full_disk_says_no_space_left_on_device() {
+    let Some(_py) = venv_python() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("full");
+    std::fs::create_dir_all(&out).unwrap();
+    let probe = std::process::Command::new("unshare")
+        .args(["--user", "--map-root-user", "--mount", "sh", "-c"])
+        .arg("mount -t tmpfs -o size=64k tmpfs \"$0\"")
+        .arg(&out)
+        .output();
+    if !probe.as_ref().is_ok_and(|o| o.status.success()) {
+        eprintln!(
+            "SKIPPED: cannot mount a tmpfs with unshare ({}) (a_full_disk_says_no_space_left_on_device)",
+            probe.map_or_else(|e| e.to_string(), |o| stderr(&o))
+        );
+        return;
+    }
+    // mount, collect, then list what is left there (the tmpfs vanishes with the namespace)
+    let script = "mount -t tmpfs -o size=64k tmpfs \"$0\" || exit 99; \"$@\"; rc=$?; \
+                  echo; echo LEFT:; ls -A \"$0\"; exit $rc";
+    let o = common::run(
+        std::process::Command::new("unshare")
+            .args(["--user", "--map-root-user", "--mount", "sh", "-c", script])
+            .arg(&out)
+            .arg(common::BIN)
+            .args([
+                "collect",
+                "metaworld",
+                "--tasks",
+                "door-unlock",
+                "--episodes",
+                "1",
+                "--max-steps",
+                "100",
+                "--resolution",
+                "64",
+                "--out",
+            ])
+            .arg(&out)
+            .env_remove("HEETR_PYTHON")
+            .current_dir(common::repo_root()),
+    );
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("No space left on device (os error 28)"),
+        "{err}"
+    );
+    assert!(!err.contains("not a readable MCAP file"), "{err}");
+    assert_eq!(
+        err.matches("No space left on device").count(),
+        1,
+        "said once: {err}"
+    );
+    // nothing half-written is left: no episode, no temp file
+    let left = stdout(&o);
+    let left = left.split("LEFT:").nth(1).unwrap_or_default();
+    assert!(!left.contains(".mcap"), "left on the full disk: {left}");
 }
