@@ -4,6 +4,7 @@
 mod collect;
 mod data;
 mod eval;
+mod export;
 mod import;
 mod progress;
 mod sweep;
@@ -36,6 +37,9 @@ enum Cmd {
     /// Convert datasets of other tools (robomimic HDF5) into MCAP episodes.
     #[command(subcommand)]
     Import(import::ImportCmd),
+    /// Write HEETR datasets in other tools' formats (LeRobot v3.0).
+    #[command(subcommand)]
+    Export(export::ExportCmd),
     /// Roll a trained policy (or the scripted expert) out in MuJoCo; report success over seeds.
     Eval(eval::EvalArgs),
     /// Pretrain on a p_D mixture of heteromodal datasets from a TOML config (configs/).
@@ -63,6 +67,7 @@ fn main() {
         Cmd::Data(cmd) => data::run(cmd),
         Cmd::Collect(cmd) => collect::run(cmd),
         Cmd::Import(cmd) => import::run(cmd),
+        Cmd::Export(cmd) => export::run(cmd),
         Cmd::Eval(args) => eval::run(args),
         Cmd::Pretrain(args) => train::pretrain(args),
         Cmd::Finetune(args) => train::finetune(args),

@@ -90,7 +90,7 @@ pub enum CollectError {
         source: Box<CollectError>,
     },
 
-    #[error("the robomimic reader thread stopped")]
+    #[error("the reader thread stopped")]
     ReaderStopped,
 
     /// [`crate::Progress::should_stop`] said yes: the episodes in flight were dropped, the ones
@@ -128,6 +128,10 @@ pub enum CollectError {
 
     #[error(transparent)]
     Robomimic(#[from] RobomimicError),
+
+    /// A streamed source reader (video, LeRobot, ROS 2 bag) failed or rejected its input.
+    #[error(transparent)]
+    Reader(#[from] heetr_env::reader::ReaderError),
 }
 
 pub type Result<T, E = CollectError> = std::result::Result<T, E>;

@@ -18,6 +18,7 @@
 mod dispatch;
 mod episode;
 mod error;
+mod lerobot_export;
 mod output;
 mod plan;
 mod resume;
@@ -32,6 +33,7 @@ mod summary;
 mod tests;
 
 pub use error::{CollectError, Result};
+pub use lerobot_export::{export_lerobot, ExportSummary, LerobotExportSpec};
 pub use robomimic::{import_robomimic, ImportSpec};
 pub use run::{collect, index};
 pub use settings::{parse_modalities, CollectSpec, Preset};

@@ -1,0 +1,235 @@
+//! `heetr export lerobot` end to end: the committed door-lock fixture (2 real Meta-World demos)
+//! is exported, and LeRobot's own loader (`LeRobotDataset(repo_id, root=DIR)`, run by
+//! python/tests/read_lerobot.py in `<repo>/.venv-lerobot`, scripts/setup_lerobot.sh) reads it
+//! back: state and actions bit for bit, frames within video-codec tolerance, tasks and indices
+//! exact. Without `.venv-lerobot` (lerobot is a 5 GB install) the loader test prints SKIPPED
+//! with the reason; the export itself and its errors are tested with the main venv.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use common::{fails, heetr, ok, repo_root, venv_python_with};
+use heetr_data::Dataset;
+
+/// A copy of the door-lock fixture (opening a dataset writes its manifest).
+fn fixture(dir: &Path) -> PathBuf {
+    let src = repo_root().join("data/fixtures/metaworld/door-lock");
+    let dst = dir.join("door-lock");
+    std::fs::create_dir_all(&dst).unwrap();
+    for e in std::fs::read_dir(&src).unwrap().flatten() {
+        if e.path().extension().is_some_and(|x| x == "mcap") {
+            std::fs::copy(e.path(), dst.join(e.file_name())).unwrap();
+        }
+    }
+    dst
+}
+
+/// `.venv-lerobot/bin/python` if lerobot imports there; else `None` after saying why.
+fn lerobot_python() -> Option<PathBuf> {
+    let py = repo_root().join(".venv-lerobot/bin/python");
+    if !py.exists() {
+        eprintln!(
+            "SKIPPED: {} missing; scripts/setup_lerobot.sh v30 installs lerobot for the loader test",
+            py.display()
+        );
+        return None;
+    }
+    let o = Command::new(&py)
+        .args(["-c", "import lerobot.datasets.lerobot_dataset"])
+        .output()
+        .unwrap();
+    if !o.status.success() {
+        eprintln!(
+            "SKIPPED: lerobot is not importable in {}: {}",
+            py.display(),
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        );
+        return None;
+    }
+    Some(py)
+}
+
+fn read_bin(dir: &Path, key: &str) -> Vec<u8> {
+    std::fs::read(dir.join(format!("{key}.bin"))).unwrap()
+}
+fn f32s(b: &[u8]) -> Vec<f32> {
+    b.chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect()
+}
+fn i64s(b: &[u8]) -> Vec<i64> {
+    b.chunks_exact(8)
+        .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+        .collect()
+}
+
+#[test]
+fn lerobots_loader_reads_the_export_back() {
+    if venv_python_with("av").is_none() {
+        return;
+    }
+    let Some(lerobot) = lerobot_python() else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let ds_dir = fixture(tmp.path());
+    let out = tmp.path().join("lerobot/door-lock");
+    let stdout = ok(&heetr(&[
+        "export",
+        "lerobot",
+        ds_dir.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--codec",
+        "h264",
+        "--crf",
+        "18",
+    ]));
+    assert!(
+        stdout.contains("LeRobot v3.0 dataset, 2 episodes"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("observation.images.corner"), "{stdout}");
+    assert!(!tmp.path().join("lerobot/.door-lock.partial").exists());
+
+    let back = tmp.path().join("back");
+    let o = Command::new(&lerobot)
+        .arg(repo_root().join("python/tests/read_lerobot.py"))
+        .arg(&out)
+        .arg(&back)
+        .arg("--raw")
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "read_lerobot.py: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(back.join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["codebase_version"], "v3.0");
+    let ds = Dataset::open(&ds_dir).unwrap();
+    let total: usize = ds
+        .episodes()
+        .iter()
+        .map(|e| e.meta.num_steps as usize)
+        .sum();
+    assert_eq!(meta["total_frames"], total);
+    let state = f32s(&read_bin(&back, "observation.state"));
+    let action = f32s(&read_bin(&back, "action"));
+    let episode = i64s(&read_bin(&back, "episode_index"));
+    let frame_index = i64s(&read_bin(&back, "frame_index"));
+    let frames = read_bin(&back, "observation.images.corner");
+    let info0 = &ds.episodes()[0].meta.info;
+    let (pd, ad) = (
+        info0.proprio.as_ref().unwrap().dim(),
+        info0.action.as_ref().unwrap().dim(),
+    );
+    assert_eq!(
+        meta["features"]["observation.state"],
+        serde_json::json!(info0.proprio.as_ref().unwrap().names)
+    );
+    let fb = info0.cameras[0].frame_bytes();
+    let mut row = 0usize;
+    let (mut abs_sum, mut count, mut own, mut shifted) = (0u64, 0u64, 0u64, 0u64);
+    for (e, entry) in ds.episodes().iter().enumerate() {
+        let data = heetr_data::EpisodeReader::open(ds_dir.join(&entry.file))
+            .unwrap()
+            .decode()
+            .unwrap();
+        for t in 0..data.num_steps() {
+            assert_eq!((episode[row], frame_index[row]), (e as i64, t as i64));
+            assert_eq!(
+                meta["tasks"][row], entry.meta.info.task,
+                "task of row {row}"
+            );
+            let p = &data.proprio.as_ref().unwrap()[t * pd..(t + 1) * pd];
+            assert_eq!(
+                &state[row * pd..(row + 1) * pd],
+                p,
+                "state of episode {e} step {t}"
+            );
+            let a = &data.action.as_ref().unwrap()[t * ad..(t + 1) * ad];
+            assert_eq!(
+                &action[row * ad..(row + 1) * ad],
+                a,
+                "action of episode {e} step {t}"
+            );
+            let got = &frames[row * fb..(row + 1) * fb];
+            let d = abs_diff(got, data.frame(0, t));
+            assert!(
+                d as f64 / (fb as f64) < 10.0,
+                "episode {e} step {t}: mean abs pixel error {:.2}",
+                d as f64 / fb as f64
+            );
+            // alignment: each decoded frame is closer to its own step than to the next one
+            if t + 1 < data.num_steps() {
+                own += d;
+                shifted += abs_diff(got, data.frame(0, t + 1));
+            }
+            abs_sum += d;
+            count += fb as u64;
+            row += 1;
+        }
+    }
+    let mean = abs_sum as f64 / count as f64;
+    eprintln!(
+        "frames: mean abs error {mean:.3} (0..255) over {row} frames, h264 crf 18; against the next step's frame {:.3}",
+        shifted as f64 / count as f64
+    );
+    // yuv420p alone costs about 2.6 on these frames (measured with --crf 0)
+    assert!(mean < 6.0, "mean abs pixel error {mean}");
+    assert!(own < shifted, "frames are shifted: {own} >= {shifted}");
+}
+
+fn abs_diff(a: &[u8], b: &[u8]) -> u64 {
+    a.iter()
+        .zip(b)
+        .map(|(&x, &y)| (x as i32 - y as i32).unsigned_abs() as u64)
+        .sum()
+}
+
+#[test]
+fn export_errors_are_one_line_and_leave_nothing() {
+    if venv_python_with("av").is_none() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let ds_dir = fixture(tmp.path());
+    let taken = tmp.path().join("taken");
+    std::fs::create_dir_all(&taken).unwrap();
+    std::fs::write(taken.join("x"), b"").unwrap();
+    let o = heetr(&[
+        "export",
+        "lerobot",
+        ds_dir.to_str().unwrap(),
+        "--out",
+        taken.to_str().unwrap(),
+    ]);
+    fails(&o, &["already exists", "pass a new --out"]);
+    let out = tmp.path().join("out");
+    let o = heetr(&[
+        "export",
+        "lerobot",
+        ds_dir.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--codec",
+        "vp9",
+    ]);
+    fails(&o, &["--codec vp9", "av1"]);
+    let o = heetr(&[
+        "export",
+        "lerobot",
+        tmp.path().join("nope").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    fails(&o, &["no such dataset directory"]);
+    assert!(!out.exists());
+}

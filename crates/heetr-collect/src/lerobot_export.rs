@@ -1,0 +1,378 @@
+//! `heetr export lerobot DATASET --out DIR`: a HEETR dataset as a LeRobot v3.0 dataset. The
+//! episodes are read here (heetr-data, the one reader of the format) and sent to
+//! `python -m heetr_env.lerobot_export` (pyarrow + PyAV), which writes the parquet files, the
+//! videos and the metadata. The export is built in a hidden sibling directory and renamed to
+//! `--out` at the end, so an interrupted or failed export leaves no half-written dataset.
+//! Feature mapping: docs/IMPORT.md, section "Export to LeRobot".
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use heetr_data::{Dataset, EpisodeReader, ManifestEntry};
+use heetr_env::lerobot_export::{CreateSpec, ExportCamera, LerobotWriter, CHUNK_BYTES};
+
+use crate::error::{io, CollectError, Result};
+use crate::Progress;
+
+/// One `heetr export lerobot` command as plain values.
+#[derive(Debug, Clone)]
+pub struct LerobotExportSpec {
+    /// The HEETR dataset directory.
+    pub dataset: PathBuf,
+    /// The LeRobot dataset directory to create (must not exist, or be empty).
+    pub out: PathBuf,
+    /// `av1` (LeRobot's default, libsvtav1), `h264` or `hevc`.
+    pub codec: String,
+    /// Constant rate factor (LeRobot's default 30; lower is closer to the source frames).
+    pub crf: u32,
+    /// `robot_type` in meta/info.json.
+    pub robot_type: Option<String>,
+    /// Python interpreter with pyarrow + av.
+    pub python: Option<PathBuf>,
+}
+
+/// What an export did (the CLI prints it).
+#[derive(Debug, Clone)]
+pub struct ExportSummary {
+    pub out: PathBuf,
+    pub episodes: usize,
+    pub frames: usize,
+    pub tasks: usize,
+    pub fps: f64,
+    /// `heetr -> LeRobot` feature lines.
+    pub features: Vec<String>,
+    /// What of the episodes LeRobot's layout does not hold.
+    pub dropped: Vec<String>,
+    /// Bytes of the dataset written, and the seconds it took.
+    pub bytes: u64,
+    pub secs: f64,
+    /// pyarrow, av versions of the writer.
+    pub versions: Vec<(String, String)>,
+}
+
+/// The LeRobot features every episode must share (LeRobot declares them once per dataset).
+#[derive(Debug, Clone, PartialEq)]
+struct Layout {
+    cameras: Vec<ExportCamera>,
+    state: Option<Vec<String>>,
+    action: Option<Vec<String>>,
+    fps: f64,
+}
+
+fn layout_of(e: &ManifestEntry) -> Layout {
+    let i = &e.meta.info;
+    Layout {
+        cameras: i
+            .cameras
+            .iter()
+            .map(|c| ExportCamera {
+                name: c.name.clone(),
+                height: c.height,
+                width: c.width,
+            })
+            .collect(),
+        state: i.proprio.as_ref().map(|v| v.names.clone()),
+        action: i.action.as_ref().map(|v| v.names.clone()),
+        fps: i.control_hz,
+    }
+}
+
+/// Why two episodes cannot share one LeRobot dataset, in words.
+fn differs(a: &Layout, b: &Layout) -> Option<String> {
+    let cams = |l: &Layout| {
+        l.cameras
+            .iter()
+            .map(|c| format!("{} {}x{}", c.name, c.height, c.width))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let vec = |v: &Option<Vec<String>>| match v {
+        None => "none".to_string(),
+        Some(n) => format!("{} ({})", n.len(), n.join(" ")),
+    };
+    if a.cameras != b.cameras {
+        Some(format!("cameras [{}] against [{}]", cams(b), cams(a)))
+    } else if a.state != b.state {
+        Some(format!(
+            "proprio {} against {}",
+            vec(&b.state),
+            vec(&a.state)
+        ))
+    } else if a.action != b.action {
+        Some(format!(
+            "action {} against {}",
+            vec(&b.action),
+            vec(&a.action)
+        ))
+    } else if (a.fps - b.fps).abs() > 1e-9 {
+        Some(format!("control_hz {} against {}", b.fps, a.fps))
+    } else {
+        None
+    }
+}
+
+/// The hidden directory the export is built in, beside `out`.
+fn partial_dir(out: &Path) -> PathBuf {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "lerobot".into());
+    out.with_file_name(format!(".{name}.partial"))
+}
+
+/// Export `spec.dataset` to `spec.out`.
+pub fn export_lerobot(spec: &LerobotExportSpec, progress: &dyn Progress) -> Result<ExportSummary> {
+    if !spec.dataset.is_dir() {
+        return Err(CollectError::Input(format!(
+            "{}: no such dataset directory; pass a directory of HEETR episodes (heetr collect / import)",
+            spec.dataset.display()
+        )));
+    }
+    if !["av1", "h264", "hevc"].contains(&spec.codec.as_str()) {
+        return Err(CollectError::Input(format!(
+            "--codec {}: use av1 (LeRobot's default), h264 or hevc",
+            spec.codec
+        )));
+    }
+    if spec.crf > 63 {
+        return Err(CollectError::Input(format!(
+            "--crf {}: use 0..=63",
+            spec.crf
+        )));
+    }
+    if spec.out.exists() {
+        let empty = spec.out.is_dir()
+            && std::fs::read_dir(&spec.out)
+                .map(|mut d| d.next().is_none())
+                .unwrap_or(false);
+        if !empty {
+            return Err(CollectError::Input(format!(
+                "{} already exists; the export never writes into existing data: pass a new --out",
+                spec.out.display()
+            )));
+        }
+    }
+    let ds = Dataset::open(&spec.dataset).map_err(|source| CollectError::Index {
+        dir: spec.dataset.clone(),
+        source,
+    })?;
+    let entries = ds.episodes();
+    let Some(first) = entries.first() else {
+        return Err(CollectError::Input(format!(
+            "{}: no episodes to export",
+            spec.dataset.display()
+        )));
+    };
+    let layout = layout_of(first);
+    for e in &entries[1..] {
+        if let Some(why) = differs(&layout, &layout_of(e)) {
+            return Err(CollectError::Input(format!(
+                "{}: {} has {why} of {}; a LeRobot dataset declares one set of features, so export episodes of one layout at a time (heetr data info lists them)",
+                spec.dataset.display(),
+                e.file,
+                first.file
+            )));
+        }
+    }
+    for c in &layout.cameras {
+        if c.height % 2 == 1 || c.width % 2 == 1 {
+            return Err(CollectError::Input(format!(
+                "{}: camera {} is {}x{}; LeRobot's yuv420p videos need an even height and width (re-import with an even --size)",
+                spec.dataset.display(),
+                c.name,
+                c.height,
+                c.width
+            )));
+        }
+    }
+
+    let partial = partial_dir(&spec.out);
+    if partial.exists() {
+        tracing::info!(
+            "removing {} left by an interrupted export",
+            partial.display()
+        );
+        std::fs::remove_dir_all(&partial)
+            .map_err(io(format!("cannot remove {}", partial.display())))?;
+    }
+    if let Some(parent) = partial.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .map_err(io(format!("cannot create {} (--out)", parent.display())))?;
+    }
+    let started = Instant::now();
+    let result = write(spec, &ds, &layout, &partial, progress);
+    let (finished, versions) = match result {
+        Ok(x) => x,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&partial);
+            return Err(e);
+        }
+    };
+    if spec.out.exists() {
+        std::fs::remove_dir(&spec.out).map_err(io(format!(
+            "cannot replace the empty {}",
+            spec.out.display()
+        )))?;
+    }
+    std::fs::rename(&partial, &spec.out).map_err(io(format!(
+        "cannot rename {} to {}",
+        partial.display(),
+        spec.out.display()
+    )))?;
+    let bytes = dir_bytes(&spec.out);
+    let mut features: Vec<String> = layout
+        .cameras
+        .iter()
+        .map(|c| {
+            format!(
+                "/camera/{0}/image -> observation.images.{0} (video {1}, {2}x{3})",
+                c.name, spec.codec, c.height, c.width
+            )
+        })
+        .collect();
+    if let Some(s) = &layout.state {
+        features.push(format!(
+            "/proprio -> observation.state (float32 {})",
+            s.len()
+        ));
+    }
+    if let Some(a) = &layout.action {
+        features.push(format!("/action -> action (float32 {})", a.len()));
+    }
+    features.push("task -> meta/tasks.parquet, task_index".into());
+    Ok(ExportSummary {
+        out: spec.out.clone(),
+        episodes: finished.episodes,
+        frames: finished.frames,
+        tasks: finished.tasks,
+        fps: layout.fps,
+        features,
+        dropped: vec![
+            "goal frames (/goal/<camera>/image)".into(),
+            "success, first_success_step".into(),
+            "episode metadata (source, variation, seed, policy, extra.*)".into(),
+        ],
+        bytes,
+        secs: started.elapsed().as_secs_f64(),
+        versions,
+    })
+}
+
+fn write(
+    spec: &LerobotExportSpec,
+    ds: &Dataset,
+    layout: &Layout,
+    root: &Path,
+    progress: &dyn Progress,
+) -> Result<(heetr_env::lerobot_export::Finished, Vec<(String, String)>)> {
+    let python = heetr_env::python::discover(spec.python.as_deref())?;
+    let what = format!("exporting {}", spec.dataset.display());
+    let mut w = LerobotWriter::spawn(&python, what)?;
+    w.create(&CreateSpec {
+        root,
+        fps: layout.fps,
+        robot_type: spec.robot_type.as_deref(),
+        codec: &spec.codec,
+        crf: spec.crf,
+        cameras: &layout.cameras,
+        state: layout.state.as_deref(),
+        action: layout.action.as_deref(),
+    })?;
+    let frame_bytes: Vec<usize> = layout
+        .cameras
+        .iter()
+        .map(|c| c.height as usize * c.width as usize * 3)
+        .collect();
+    let per_step = frame_bytes.iter().sum::<usize>().max(1);
+    let per_chunk = (CHUNK_BYTES / per_step).max(1);
+    let sd = layout.state.as_ref().map_or(0, Vec::len);
+    let ad = layout.action.as_ref().map_or(0, Vec::len);
+    progress.start(ds.episodes().len() as u64);
+    for (i, e) in ds.episodes().iter().enumerate() {
+        let path = ds.dir().join(&e.file);
+        let data = EpisodeReader::open(&path)
+            .and_then(|r| r.decode())
+            .map_err(|source| CollectError::Index {
+                dir: spec.dataset.clone(),
+                source,
+            })?;
+        let n = data.num_steps();
+        w.episode(i, &e.meta.info.task, n)?;
+        let mut start = 0;
+        while start < n {
+            let stop = (start + per_chunk).min(n);
+            let images: Vec<&[u8]> = data
+                .frames
+                .iter()
+                .zip(&frame_bytes)
+                .map(|(f, &b)| &f[start * b..stop * b])
+                .collect();
+            let state = data.proprio.as_ref().map(|p| &p[start * sd..stop * sd]);
+            let action = data.action.as_ref().map(|a| &a[start * ad..stop * ad]);
+            w.frames(stop - start, &layout.cameras, &images, state, action)?;
+            start = stop;
+        }
+        w.end_episode()?;
+        progress.advance(1);
+    }
+    progress.status("writing parquet and metadata");
+    let finished = w.finish()?;
+    let versions = w.versions.clone().into_iter().collect();
+    let _ = w.close();
+    progress.finish();
+    Ok((finished, versions))
+}
+
+fn dir_bytes(dir: &Path) -> u64 {
+    let mut total = 0;
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    for e in rd.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            total += dir_bytes(&p);
+        } else {
+            total += e.metadata().map(|m| m.len()).unwrap_or(0);
+        }
+    }
+    total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layouts_that_differ_say_how() {
+        let cam = |h| ExportCamera {
+            name: "corner".into(),
+            height: h,
+            width: 84,
+        };
+        let a = Layout {
+            cameras: vec![cam(84)],
+            state: Some(vec!["x".into()]),
+            action: None,
+            fps: 80.0,
+        };
+        assert_eq!(differs(&a, &a.clone()), None);
+        let b = Layout {
+            cameras: vec![cam(64)],
+            ..a.clone()
+        };
+        assert_eq!(
+            differs(&a, &b).unwrap(),
+            "cameras [corner 64x84] against [corner 84x84]"
+        );
+        let c = Layout {
+            action: Some(vec!["dx".into()]),
+            ..a.clone()
+        };
+        assert_eq!(differs(&a, &c).unwrap(), "action 1 (dx) against none");
+        assert_eq!(
+            partial_dir(Path::new("/x/out")),
+            PathBuf::from("/x/.out.partial")
+        );
+    }
+}
