@@ -96,10 +96,11 @@ train pretrain "$OUT/runs/pretrain" --config configs/metaworld/pretrain-heetr-cp
   --set "datasets.0.path=$DATA/md-pretrain" --set "datasets.1.path=$DATA/ms-pretrain" \
   --set "train.steps=$PRE_STEPS"
 
-step "finetune on the 25 door-lock demos (encoder frozen: training runs on the embedding cache)"
+# 4,000 fine-tuning steps, not the config's 2,000: chosen on val starts (docs/RESULTS.md, "The demo").
+step "finetune on the 25 door-lock demos, 4,000 steps (encoder frozen: training runs on the embedding cache)"
 train finetune "$OUT/runs/finetune" --config configs/metaworld/finetune-cpu.toml \
   --init "$OUT/runs/pretrain" --set "datasets.0.path=$DATA/target" \
-  --set datasets.0.filter.shortest=25
+  --set datasets.0.filter.shortest=25 --set train.steps=4000
 
 step "eval in MuJoCo: 10 episodes from held-out test starts, goal from the expert; the expert on the same starts"
 "$HEETR" eval --checkpoint "$OUT/runs/finetune" --task door-lock --episodes 10 --max-steps 250 \
