@@ -1,5 +1,6 @@
-//! `heetr import robomimic FILE --out DIR`: flags, the progress bar and the summary. The
-//! importer (reading through the Python reader, writing episodes, resume) is heetr-collect.
+//! `heetr import robomimic FILE | video DIR|FILES | lerobot DIR --out DIR`: flags, the progress
+//! bar and the summary. The importers (reading through the Python readers, writing episodes,
+//! resume) are heetr-collect's.
 
 use std::path::PathBuf;
 
@@ -13,6 +14,176 @@ use crate::progress::Bar;
 pub enum ImportCmd {
     /// A robomimic HDF5 dataset (after dataset_states_to_obs.py), one MCAP episode per demo.
     Robomimic(RobomimicArgs),
+    /// Video files (mp4, mkv, webm, avi), one video-only (MD) episode per file.
+    Video(VideoArgs),
+    /// A local LeRobot dataset (codebase v2.1 or v3.0), one MCAP episode per episode.
+    Lerobot(LerobotArgs),
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct VideoArgs {
+    /// A directory (searched recursively for .mp4 .mkv .webm .avi) or video files.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output dataset directory (created; a rerun resumes).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Output frame rate: output step k is the source frame nearest t0 + k / FPS. Default: each
+    /// file's own rate.
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Frame size HxW: resized to cover it, then centre-cropped (the configs' image_size).
+    #[arg(long, default_value = "84x84", value_parser = parse_size)]
+    pub size: (u32, u32),
+    /// Camera name of the frames (configs/metaworld/*.toml train on `corner`).
+    #[arg(long, default_value = "corner")]
+    pub camera: String,
+    /// CSV with columns file,task (file: path relative to the input directory, or the file
+    /// name). Default: the task is the file's parent folder name.
+    #[arg(long)]
+    pub tasks_csv: Option<PathBuf>,
+    /// Rewrite episodes of the same files that an earlier import wrote with other settings.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Python interpreter with PyAV (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+}
+
+/// `84x84` -> (84, 84); `84` -> (84, 84).
+pub fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let bad = || format!("`{s}` is not HxW (e.g. 84x84)");
+    let (h, w) = match s.split_once(['x', 'X']) {
+        Some((h, w)) => (h.trim(), w.trim()),
+        None => (s.trim(), s.trim()),
+    };
+    let (h, w) = (
+        h.parse::<u32>().map_err(|_| bad())?,
+        w.parse::<u32>().map_err(|_| bad())?,
+    );
+    if h == 0 || w == 0 {
+        return Err(bad());
+    }
+    Ok((h, w))
+}
+
+fn video(a: VideoArgs) -> Result<()> {
+    let spec = heetr_collect::VideoSpec {
+        inputs: a.inputs,
+        out: a.out,
+        fps: a.fps,
+        size: a.size,
+        camera: a.camera,
+        tasks_csv: a.tasks_csv,
+        overwrite: a.overwrite,
+        python: a.python,
+    };
+    let bar = Bar::new("videos").stop_on_signals();
+    let s = heetr_collect::import_video(&spec, &bar).map_err(|e| bar.report(e))?;
+    print_streamed(&s, "videos");
+    if !s.failed.is_empty() {
+        anyhow::bail!(
+            "{} of {} videos could not be read (each named above); the other {} are in {}",
+            s.failed.len(),
+            s.selected,
+            s.selected - s.failed.len(),
+            s.out.display()
+        );
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct LerobotArgs {
+    /// The dataset root (holds meta/info.json, data/, videos/).
+    pub dir: PathBuf,
+    /// Output dataset directory (created; a rerun resumes).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frame size HxW: resized to cover it, then centre-cropped (the configs' image_size).
+    #[arg(long, default_value = "84x84", value_parser = parse_size)]
+    pub size: (u32, u32),
+    /// Cameras, comma separated (`front` for observation.images.front); default: every video
+    /// feature.
+    #[arg(long, alias = "camera", value_delimiter = ',')]
+    pub cameras: Vec<String>,
+    /// The feature to use as proprio (default observation.state, when the dataset has it).
+    #[arg(long)]
+    pub state: Option<String>,
+    /// The feature to use as action (default action, when the dataset has it; without one the
+    /// episodes are video-only or video + proprio: modally deficient).
+    #[arg(long)]
+    pub action: Option<String>,
+    /// Import at most N episodes (the first N by episode index).
+    #[arg(long)]
+    pub max_episodes: Option<usize>,
+    /// Task name for every episode (default: each episode's task string).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Rewrite episodes of this dataset that an earlier import wrote with other settings.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Python interpreter with pyarrow and PyAV (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+}
+
+fn lerobot(a: LerobotArgs) -> Result<()> {
+    let spec = heetr_collect::LerobotSpec {
+        dir: a.dir,
+        out: a.out,
+        size: a.size,
+        cameras: a.cameras,
+        state: a.state,
+        action: a.action,
+        max_episodes: a.max_episodes,
+        task: a.task,
+        overwrite: a.overwrite,
+        python: a.python,
+    };
+    let bar = Bar::new("episodes").stop_on_signals();
+    let s = heetr_collect::import_lerobot(&spec, &bar).map_err(|e| bar.report(e))?;
+    print_streamed(&s, "episodes");
+    Ok(())
+}
+
+/// The summary of `heetr import video` / `heetr import lerobot`.
+fn print_streamed(s: &heetr_collect::StreamSummary, unit: &str) {
+    println!(
+        "{}: {} episodes ({} of {} {unit} already there, {} imported now{}); camera(s) [{}], wrote {} frames, {:.1} MB",
+        s.out.display(),
+        s.episodes,
+        s.already_there,
+        s.selected,
+        s.imported,
+        if s.failed.is_empty() { String::new() } else { format!(", {} failed", s.failed.len()) },
+        s.cameras
+            .iter()
+            .map(|c| format!("{} {}x{}", c.name, c.height, c.width))
+            .collect::<Vec<_>>()
+            .join(", "),
+        s.steps,
+        s.bytes as f64 / 1e6
+    );
+    if !s.tasks.is_empty() {
+        let t: Vec<String> = s.tasks.iter().map(|(t, n)| format!("{t} ({n})")).collect();
+        println!("tasks: {}", t.join(", "));
+    }
+    if s.imported > 0 && s.secs > 0.0 {
+        println!(
+            "imported {} {unit} in {:.1} s: {:.1} frames/s",
+            s.imported,
+            s.secs,
+            s.steps as f64 / s.secs
+        );
+    }
+    for m in &s.mapped {
+        println!("mapped: {m}");
+    }
+    println!("dropped: {}", s.dropped.join("; "));
+    for f in &s.failed {
+        println!("failed: {f}");
+    }
 }
 
 #[derive(Args, Debug, Clone)]
@@ -46,6 +217,8 @@ pub struct RobomimicArgs {
 
 pub fn run(cmd: ImportCmd) -> Result<()> {
     match cmd {
+        ImportCmd::Video(a) => video(a),
+        ImportCmd::Lerobot(a) => lerobot(a),
         ImportCmd::Robomimic(a) => {
             let spec = ImportSpec {
                 file: a.file,

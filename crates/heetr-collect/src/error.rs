@@ -132,6 +132,14 @@ pub enum CollectError {
     /// A streamed source reader (video, LeRobot, ROS 2 bag) failed or rejected its input.
     #[error(transparent)]
     Reader(#[from] heetr_env::reader::ReaderError),
+
+    /// An episode on disk was imported from the same source item with other settings.
+    #[error("{} was imported from {from} with other settings ({fields} differ); pass --overwrite to import it again, or use a new --out", .path.display())]
+    ReimportDiffers {
+        path: PathBuf,
+        from: String,
+        fields: String,
+    },
 }
 
 pub type Result<T, E = CollectError> = std::result::Result<T, E>;

@@ -18,6 +18,7 @@
 mod dispatch;
 mod episode;
 mod error;
+mod lerobot;
 mod lerobot_export;
 mod output;
 mod plan;
@@ -27,18 +28,22 @@ mod rollout;
 mod run;
 mod seed;
 mod settings;
+mod streamed;
 mod suite;
 mod summary;
 #[cfg(test)]
 mod tests;
+mod video;
 
 pub use error::{CollectError, Result};
+pub use lerobot::{import_lerobot, LerobotSpec};
 pub use lerobot_export::{export_lerobot, ExportSummary, LerobotExportSpec};
 pub use robomimic::{import_robomimic, ImportSpec};
 pub use run::{collect, index};
 pub use settings::{parse_modalities, CollectSpec, Preset};
 pub use suite::Suite;
-pub use summary::{DatasetSummary, ImportSummary, Summary, TaskSummary};
+pub use summary::{DatasetSummary, ImportSummary, StreamSummary, Summary, TaskSummary};
+pub use video::{import_video, VideoSpec, VIDEO_EXTENSIONS};
 
 /// What a collection or an import reports while it runs (the CLI draws a progress bar). Every
 /// method does nothing by default; `()` reports nowhere.

@@ -72,3 +72,31 @@ pub struct ImportSummary {
     /// What of the source the episodes do not hold.
     pub dropped: Vec<String>,
 }
+
+/// What a streamed import (`heetr import video`, `heetr import lerobot`) did (the CLI prints it).
+#[derive(Debug, Clone)]
+pub struct StreamSummary {
+    /// The dataset directory and how many episodes it holds now.
+    pub out: PathBuf,
+    pub episodes: usize,
+    /// Items (files, episodes) of this command found on disk, and imported now.
+    pub already_there: usize,
+    pub imported: usize,
+    /// Items this command covers.
+    pub selected: usize,
+    /// The input directory (or first file).
+    pub source: PathBuf,
+    /// Episodes written now per task.
+    pub tasks: Vec<(String, usize)>,
+    /// Cameras written (after --size).
+    pub cameras: Vec<CameraShape>,
+    /// Steps (frames) and bytes written now, and the seconds reading and writing them took.
+    pub steps: u64,
+    pub bytes: u64,
+    pub secs: f64,
+    /// How the source's fields map onto the episode, and what is left out and why.
+    pub mapped: Vec<String>,
+    pub dropped: Vec<String>,
+    /// One line per item that could not be read (the rest were imported): the CLI exits 2.
+    pub failed: Vec<String>,
+}

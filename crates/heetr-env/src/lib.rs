@@ -31,13 +31,16 @@
 
 mod client;
 mod error;
-mod pool;
+pub mod lerobot;
 pub mod lerobot_export;
+mod pool;
 pub mod protocol;
 pub mod python;
 pub mod reader;
 pub mod robomimic;
 pub mod rosbag;
+pub mod stream;
+pub mod video;
 
 pub use client::{
     CameraInfo, EnvClient, EnvInfo, GlBackend, GlChoice, Hello, Image, MakeSpec, Observation,
