@@ -151,7 +151,7 @@ def _open_mcap(path: str):
         stream.close()
         raise EnvError(
             "truncated",
-            f"{path}: truncated MCAP file (no valid footer or summary: {exc}); the recording was cut off; "
+            f"{path}: truncated MCAP file (no valid footer or summary: {str(exc)[:60]}); the recording was cut off; "
             + RECOVER.format(file=path),
         ) from exc
     if summary is None:
@@ -234,16 +234,22 @@ class Stream:
     def extract(self, msg, log_time: int, bag_file: str):
         names, out = [], []
         for path in self.fields:
-            value, obj = msg, None
+            value, walked = msg, []
             for part in path.split("."):
-                obj = value
-                if not _is_message(value) or part not in _fields(value):
+                if not _is_message(value):
                     raise EnvError(
                         "bad_field",
                         f"{bag_file}: topic {self.topic} ({self.type}) has no field {path!r} (mapping [{self.role}] "
-                        f"fields in {self.where}); {'its' if obj is msg else part + ' is not a message; the'} fields"
-                        f"{'' if obj is msg else ' of ' + path.rsplit('.', 1)[0]}: {', '.join(_fields(obj)) or 'none'}",
+                        f"fields in {self.where}): {'.'.join(walked)} is a {type(value).__name__}, not a message",
                     )
+                if part not in _fields(value):
+                    where = f"the fields of {'.'.join(walked)}" if walked else "its fields"
+                    raise EnvError(
+                        "bad_field",
+                        f"{bag_file}: topic {self.topic} ({self.type}) has no field {path!r} (mapping [{self.role}] "
+                        f"fields in {self.where}); {where}: {', '.join(_fields(value))}",
+                    )
+                walked.append(part)
                 value = getattr(value, part)
             if self.type == JOINT_STATE and path in ("position", "velocity", "effort"):
                 value, jnames = self._joints(msg, path, value, log_time, bag_file)

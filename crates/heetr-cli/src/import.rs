@@ -18,6 +18,9 @@ pub enum ImportCmd {
     Video(VideoArgs),
     /// A local LeRobot dataset (codebase v2.1 or v3.0), one MCAP episode per episode.
     Lerobot(LerobotArgs),
+    /// ROS 2 bags (MCAP storage): topics mapped to cameras, proprio and action by a TOML file;
+    /// one episode per bag (or per segment with --split-gap), on the primary camera's clock.
+    Rosbag(RosbagArgs),
 }
 
 #[derive(Args, Debug, Clone)]
@@ -48,6 +51,50 @@ pub struct VideoArgs {
     /// Python interpreter with PyAV (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
     #[arg(long)]
     pub python: Option<PathBuf>,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct RosbagArgs {
+    /// Bags: rosbag2 directories (metadata.yaml + .mcap files) or .mcap files.
+    #[arg(required = true)]
+    pub bags: Vec<PathBuf>,
+    /// The mapping TOML: task, [[cameras]] name + topic, [proprio] / [action] topic + fields
+    /// (docs/IMPORT.md, section rosbag).
+    #[arg(long)]
+    pub mapping: PathBuf,
+    /// Output dataset directory (created; a rerun resumes).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frame size HxW: centre-cropped to its aspect, then resized (the configs' image_size).
+    #[arg(long, default_value = "84x84", value_parser = parse_size)]
+    pub size: (u32, u32),
+    /// A pause longer than SECONDS between two primary-camera frames starts a new episode
+    /// (default: one episode per bag).
+    #[arg(long, value_name = "SECONDS")]
+    pub split_gap: Option<f64>,
+    /// Rewrite episodes of these bags that an earlier import wrote with other settings.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Python interpreter with mcap + mcap-ros2-support (default: HEETR_PYTHON, else
+    /// <repo>/.venv/bin/python).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+}
+
+fn rosbag(a: RosbagArgs) -> Result<()> {
+    let spec = heetr_collect::RosbagSpec {
+        bags: a.bags,
+        mapping: a.mapping,
+        out: a.out,
+        size: a.size,
+        split_gap: a.split_gap,
+        overwrite: a.overwrite,
+        python: a.python,
+    };
+    let bar = Bar::new("episodes").stop_on_signals();
+    let s = heetr_collect::import_rosbag(&spec, &bar).map_err(|e| bar.report(e))?;
+    print_streamed(&s, "episodes");
+    Ok(())
 }
 
 /// `84x84` -> (84, 84); `84` -> (84, 84).
@@ -219,6 +266,7 @@ pub fn run(cmd: ImportCmd) -> Result<()> {
     match cmd {
         ImportCmd::Video(a) => video(a),
         ImportCmd::Lerobot(a) => lerobot(a),
+        ImportCmd::Rosbag(a) => rosbag(a),
         ImportCmd::Robomimic(a) => {
             let spec = ImportSpec {
                 file: a.file,

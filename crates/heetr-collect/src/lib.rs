@@ -1,6 +1,8 @@
 //! heetr-collect: makes episodes. Expert rollouts through env servers (`heetr collect metaworld |
 //! robosuite`, [`collect`]) and imports of other formats (`heetr import robomimic`,
-//! [`import_robomimic`]), written by heetr-data's `EpisodeWriter` and indexed like any dataset.
+//! [`import_robomimic`]; `heetr import rosbag`, [`import_rosbag`]; ...), written by heetr-data's
+//! `EpisodeWriter` and indexed like any dataset; and the way back, `heetr export lerobot`
+//! ([`export_lerobot`]).
 //! It knows nothing of models or of the command line: settings come in as plain structs,
 //! progress goes out through [`Progress`], and errors are [`CollectError`]s whose messages name
 //! the `heetr` flags to change.
@@ -25,6 +27,7 @@ mod plan;
 mod resume;
 mod robomimic;
 mod rollout;
+mod rosbag;
 mod run;
 mod seed;
 mod settings;
@@ -39,6 +42,7 @@ pub use error::{CollectError, Result};
 pub use lerobot::{import_lerobot, LerobotSpec};
 pub use lerobot_export::{export_lerobot, ExportSummary, LerobotExportSpec};
 pub use robomimic::{import_robomimic, ImportSpec};
+pub use rosbag::{import_rosbag, CameraMap, Mapping, RosbagSpec, VectorMap};
 pub use run::{collect, index};
 pub use settings::{parse_modalities, CollectSpec, Preset};
 pub use suite::Suite;
