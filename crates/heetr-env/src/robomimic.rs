@@ -8,12 +8,13 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use serde::Deserialize;
-use serde_json::{json, Value};
+use serde_json::json;
 
-use crate::client::{EnvClient, Hello, Timeouts};
+use crate::client::Hello;
 use crate::error::EnvError;
-use crate::protocol::{Blob, Dtype, Message};
+use crate::protocol::{Dtype, Message};
 use crate::python::PythonEnv;
+use crate::reader::{f32s, ReaderError, SourceReader};
 
 /// Proprio width: robot0_eef_pos (3) + robot0_eef_quat (4) + robot0_gripper_qpos (2).
 pub const PROPRIO_DIM: usize = 9;
@@ -53,6 +54,25 @@ pub enum RobomimicError {
 }
 
 pub type Result<T, E = RobomimicError> = std::result::Result<T, E>;
+
+impl From<ReaderError> for RobomimicError {
+    fn from(e: ReaderError) -> RobomimicError {
+        match e {
+            ReaderError::Input { kind, message } => RobomimicError::Input { kind, message },
+            ReaderError::Failed {
+                what,
+                message,
+                stderr,
+            } => RobomimicError::Failed {
+                file: what.into(),
+                message,
+                stderr,
+            },
+            ReaderError::Process { source, .. } => RobomimicError::Process(source),
+            ReaderError::Reply { op, message, .. } => RobomimicError::Reply { op, message },
+        }
+    }
+}
 
 /// Which demos and cameras to import.
 #[derive(Debug, Clone, Default)]
@@ -165,9 +185,9 @@ impl DemoChunk {
     }
 }
 
-/// A running reader for one file.
+/// A running reader for one file (on the shared [`SourceReader`]).
 pub struct RobomimicReader {
-    client: EnvClient,
+    source: SourceReader,
     file: PathBuf,
     cameras: Vec<CameraShape>,
 }
@@ -176,7 +196,7 @@ impl std::fmt::Debug for RobomimicReader {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("RobomimicReader")
             .field("file", &self.file)
-            .field("pid", &self.client.pid())
+            .field("source", &self.source)
             .finish()
     }
 }
@@ -184,26 +204,22 @@ impl std::fmt::Debug for RobomimicReader {
 impl RobomimicReader {
     /// Start the reader on `file` and greet it (a missing h5py is reported here).
     pub fn spawn(python: &PythonEnv, file: &Path) -> Result<RobomimicReader> {
-        let timeouts = Timeouts::default();
-        let mut client = EnvClient::start(
+        // `what` is the file: an unexpected exception reads "reading FILE: ..."
+        let source = SourceReader::spawn(
             python,
             "heetr_env.robomimic",
             &[file.as_os_str()],
-            None,
-            timeouts,
+            file.display().to_string(),
         )?;
-        if let Err(e) = client.greet(json!({"op": "hello"})).map(|_| ()) {
-            return Err(classify(e, file, &client));
-        }
         Ok(RobomimicReader {
-            client,
+            source,
             file: file.to_path_buf(),
             cameras: Vec::new(),
         })
     }
 
     pub fn hello(&self) -> &Hello {
-        self.client.hello()
+        self.source.hello()
     }
 
     /// Open the file, select demos and cameras, and check every selected demo.
@@ -212,14 +228,8 @@ impl RobomimicReader {
             "op": "open", "cameras": sel.cameras, "filter_key": sel.filter_key,
             "max_demos": sel.max_demos,
         }));
-        let reply = self.request("open", msg, OPEN_TIMEOUT)?;
-        let info: DatasetInfo =
-            serde_json::from_value(Value::Object(reply.header)).map_err(|e| {
-                RobomimicError::Reply {
-                    op: "open".into(),
-                    message: e.to_string(),
-                }
-            })?;
+        let reply = self.source.request("open", msg, OPEN_TIMEOUT)?;
+        let info: DatasetInfo = self.source.parse("open", reply)?;
         self.cameras = info.cameras.clone();
         Ok(info)
     }
@@ -236,38 +246,18 @@ impl RobomimicReader {
         let msg = Message::new(json!({
             "op": "demo", "name": demo.name, "start": start, "stop": stop, "goal": goal,
         }));
-        let mut reply = self.request("demo", msg, DEMO_TIMEOUT)?;
+        let mut reply = self.source.request("demo", msg, DEMO_TIMEOUT)?;
         let n = stop - start;
-        let bad = |message: String| RobomimicError::Reply {
-            op: "demo".into(),
-            message,
-        };
-        let mut take = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Blob> {
-            let b = reply
-                .take_blob(name)
-                .ok_or_else(|| bad(format!("no blob {name:?}")))?;
-            if b.dtype != dtype || b.shape != shape {
-                return Err(bad(format!(
-                    "blob {name:?} is {} {:?}, expected {} {shape:?}",
-                    b.dtype.name(),
-                    b.shape,
-                    dtype.name()
-                )));
-            }
-            Ok(b)
+        let src = &self.source;
+        let mut take = |name: &str, dtype: Dtype, shape: &[usize]| {
+            src.take("demo", &mut reply, name, dtype, shape)
         };
         let mut images = Vec::with_capacity(self.cameras.len());
         for c in &self.cameras {
             let shape = [n, c.height as usize, c.width as usize, 3];
             images.push(take(&format!("image/{}", c.name), Dtype::U8, &shape)?.data);
         }
-        let floats = |b: Blob| -> Vec<f32> {
-            b.to_f64()
-                .expect("checked f64")
-                .into_iter()
-                .map(|x| x as f32)
-                .collect()
-        };
+        let floats = |b: crate::protocol::Blob| f32s(&b);
         let actions = floats(take("action", Dtype::F64, &[n, ACTION_DIM])?);
         let proprio = if demo.proprio {
             Some(floats(take("proprio", Dtype::F64, &[n, PROPRIO_DIM])?))
@@ -297,30 +287,7 @@ impl RobomimicReader {
 
     /// Stop the reader cleanly.
     pub fn close(self) -> Result<()> {
-        self.client.close()?;
+        self.source.close()?;
         Ok(())
-    }
-
-    fn request(&mut self, op: &str, msg: Message, timeout: Duration) -> Result<Message> {
-        match self.client.request(op, msg, timeout) {
-            Ok(m) => Ok(m),
-            Err(e) => Err(classify(e, &self.file, &self.client)),
-        }
-    }
-}
-
-/// The reader's error replies are input errors with their own message; an exception it did not
-/// expect carries its stderr (the traceback).
-fn classify(e: EnvError, file: &Path, client: &EnvClient) -> RobomimicError {
-    match e {
-        EnvError::Server { kind, message, .. } if kind == "env_error" => RobomimicError::Failed {
-            file: file.to_path_buf(),
-            message,
-            stderr: client.stderr_tail(),
-        },
-        EnvError::Server { kind, message, .. } if kind != "bad_request" => {
-            RobomimicError::Input { kind, message }
-        }
-        other => RobomimicError::Process(other),
     }
 }
