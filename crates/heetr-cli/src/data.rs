@@ -40,6 +40,23 @@ pub enum DataCmd {
     },
 }
 
+/// `heetr data index` writes the manifest, so it is a writer like collect and import: not while
+/// one of them runs. A directory where no lock file can be made (read-only) is indexed in memory
+/// as before.
+fn index_lock(dir: &Path) -> Result<Option<heetr_data::DatasetLock>> {
+    if !dir.is_dir() {
+        return Ok(None); // open_reporting says what is wrong with it
+    }
+    match heetr_data::DatasetLock::acquire(dir) {
+        Ok(lock) => Ok(Some(lock)),
+        Err(e @ heetr_data::DataError::Locked { .. }) => Err(e.into()),
+        Err(e) => {
+            tracing::warn!("{e}; indexing without the dataset lock");
+            Ok(None)
+        }
+    }
+}
+
 /// Returned by `validate` when it found problems, so `main` exits 1 rather than 2.
 #[derive(Debug, thiserror::Error)]
 #[error("{0} problem(s) found")]
@@ -50,11 +67,7 @@ pub fn run(cmd: DataCmd) -> Result<()> {
         DataCmd::Info { path, json } => info(&path, json),
         DataCmd::Validate { path, json } => validate_cmd(&path, json),
         DataCmd::Index { path } => {
-            // A writer of the directory like collect and import: not while one of them runs.
-            let _lock = path
-                .is_dir()
-                .then(|| heetr_data::DatasetLock::acquire(&path))
-                .transpose()?;
+            let _lock = index_lock(&path)?;
             let (ds, _) = Dataset::open_reporting(&path, true)?;
             println!(
                 "indexed {} episodes into {}",
