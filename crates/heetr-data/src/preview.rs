@@ -85,3 +85,19 @@ pub fn write_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result
     }
     crate::dataset::write_atomic(path, &bytes)
 }
+
+/// Reads an RGB8 PNG (as `write_png` writes them): width, height, pixels.
+pub fn read_png(path: &Path) -> Result<(u32, u32, Vec<u8>)> {
+    let bad = |e: &dyn std::fmt::Display| DataError::Invalid(format!("{}: {e}", path.display()));
+    let file = std::fs::File::open(path).map_err(|e| bad(&e))?;
+    let mut png = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .map_err(|e| bad(&e))?;
+    let mut px = vec![0; png.output_buffer_size()];
+    let info = png.next_frame(&mut px).map_err(|e| bad(&e))?;
+    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
+        return Err(bad(&"not an RGB8 PNG"));
+    }
+    px.truncate(info.buffer_size());
+    Ok((info.width, info.height, px))
+}

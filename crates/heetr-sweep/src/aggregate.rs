@@ -64,18 +64,26 @@ struct CellResult {
     zero_action_mse: Option<f64>,
 }
 
-/// A cell's success rate: the (single) group of its eval report.
-fn cell_rate(job: &Job) -> Result<Option<CellResult>> {
+/// A cell's eval report (`results.json`), None while it has none.
+pub(crate) fn read_results(job: &Job) -> Result<Option<(PathBuf, serde_json::Value)>> {
     let p = job.results();
     let bytes = match std::fs::read(&p) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(SweepError::io(&p)(e)),
     };
-    let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| SweepError::Parse {
+    let v = serde_json::from_slice(&bytes).map_err(|e| SweepError::Parse {
         path: p.clone(),
         msg: e.to_string(),
     })?;
+    Ok(Some((p, v)))
+}
+
+/// A cell's success rate: the (single) group of its eval report.
+fn cell_rate(job: &Job) -> Result<Option<CellResult>> {
+    let Some((p, v)) = read_results(job)? else {
+        return Ok(None);
+    };
     let g = &v["groups"][0];
     let rate = g["success_rate"]
         .as_f64()

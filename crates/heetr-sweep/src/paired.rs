@@ -13,6 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::aggregate::read_results;
 use crate::error::{Result, SweepError};
 use crate::spec::{Job, JobKind, Spec};
 
@@ -217,17 +218,13 @@ fn stratum(jobs: &[Job], task: &str, demos: u32, a: &str, b: &str) -> Result<Str
 
 /// variation -> success of a cell's eval report, None when it has none yet.
 fn episodes(job: &Job) -> Result<Option<BTreeMap<u64, bool>>> {
-    let p = job.results();
-    let bytes = match std::fs::read(&p) {
-        Ok(b) => b,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(SweepError::io(&p)(e)),
+    let Some((p, v)) = read_results(job)? else {
+        return Ok(None);
     };
     let parse = |msg: &str| SweepError::Parse {
         path: p.clone(),
         msg: msg.into(),
     };
-    let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| parse(&e.to_string()))?;
     let eps = v["groups"][0]["episodes"]
         .as_array()
         .ok_or_else(|| parse("no groups[0].episodes"))?;

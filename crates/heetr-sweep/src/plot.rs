@@ -7,6 +7,7 @@
 use std::path::Path;
 
 use heetr_data::chart::{register_font, PALETTE};
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -106,25 +107,57 @@ fn curve<'a>(
     pts
 }
 
-fn success_panel(fig: &Figure, task: &str, area: &Area, legend: bool) -> DrawResult {
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A panel's axes: demo categories along x, `y` up, the mesh drawn.
+fn axes<'a, 'b>(
+    fig: &Figure,
+    area: &'a Area<'b>,
+    caption: Option<&str>,
+    y: std::ops::Range<f64>,
+    y_desc: &str,
+) -> std::result::Result<Chart<'a, 'b>, String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
-    let mut chart = ChartBuilder::on(area)
-        .caption(task.trim_end_matches("-v3"), ("sans-serif", 16))
+    let mut b = ChartBuilder::on(area);
+    if let Some(c) = caption {
+        b.caption(c, ("sans-serif", 16));
+    }
+    let mut chart = b
         .margin(8)
         .x_label_area_size(32)
-        .y_label_area_size(44)
-        .build_cartesian_2d(x_range(fig), -0.02f64..1.02)
+        .y_label_area_size(52)
+        .build_cartesian_2d(x_range(fig), y)
         .map_err(|x| e(&x))?;
     chart
         .configure_mesh()
         .x_desc("demos")
-        .y_desc("success rate")
+        .y_desc(y_desc)
         .x_labels(4 * fig.demos.len() + 1)
         .x_label_formatter(&|x| x_label(fig, *x))
         .y_labels(6)
         .light_line_style(WHITE)
         .draw()
         .map_err(|x| e(&x))?;
+    Ok(chart)
+}
+
+/// The series' labels in a box at `pos`.
+fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, pos: SeriesLabelPosition) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .position(pos)
+        .label_font(("sans-serif", 12))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
+fn success_panel(fig: &Figure, task: &str, area: &Area, legend_here: bool) -> DrawResult {
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    let caption = task.trim_end_matches("-v3");
+    let mut chart = axes(fig, area, Some(caption), -0.02..1.02, "success rate")?;
     for (k, (name, label)) in fig.methods.iter().enumerate() {
         let c = PALETTE[k % PALETTE.len()];
         let pts = curve(fig, task, name, |p| p.mean);
@@ -156,20 +189,13 @@ fn success_panel(fig: &Figure, task: &str, area: &Area, legend: bool) -> DrawRes
         let marks = pts.iter().map(|p| Circle::new(xy(p, 0.0), 3, c.filled()));
         chart.draw_series(marks).map_err(|x| e(&x))?;
     }
-    if legend {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .label_font(("sans-serif", 12))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|x| e(&x))?;
+    match legend_here {
+        true => legend(&mut chart, SeriesLabelPosition::UpperLeft),
+        false => Ok(()),
     }
-    Ok(())
 }
 
-fn mse_panel(fig: &Figure, task: &str, area: &Area, legend: bool) -> DrawResult {
+fn mse_panel(fig: &Figure, task: &str, area: &Area, legend_here: bool) -> DrawResult {
     let e = |e: &dyn std::fmt::Display| e.to_string();
     let top = fig
         .points
@@ -184,22 +210,8 @@ fn mse_panel(fig: &Figure, task: &str, area: &Area, legend: bool) -> DrawResult 
         })
         .flatten()
         .fold(0.0f64, f64::max);
-    let mut chart = ChartBuilder::on(area)
-        .margin(8)
-        .x_label_area_size(32)
-        .y_label_area_size(52)
-        .build_cartesian_2d(x_range(fig), 0f64..(top * 1.8).max(1e-3))
-        .map_err(|x| e(&x))?;
-    chart
-        .configure_mesh()
-        .x_desc("demos")
-        .y_desc("action MSE, expert trajectories")
-        .x_labels(4 * fig.demos.len() + 1)
-        .x_label_formatter(&|x| x_label(fig, *x))
-        .y_labels(6)
-        .light_line_style(WHITE)
-        .draw()
-        .map_err(|x| e(&x))?;
+    let y = 0f64..(top * 1.8).max(1e-3);
+    let mut chart = axes(fig, area, None, y, "action MSE, expert trajectories")?;
     for (k, (name, label)) in fig.methods.iter().enumerate() {
         let c = PALETTE[k % PALETTE.len()];
         let pts = curve(fig, task, name, |p| p.action_mse_mean);
@@ -246,17 +258,10 @@ fn mse_panel(fig: &Figure, task: &str, area: &Area, legend: bool) -> DrawResult 
             .draw_series(LineSeries::new(zero.iter().copied(), BLACK.mix(0.6)))
             .map_err(|x| e(&x))?;
     }
-    if legend {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font(("sans-serif", 12))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|x| e(&x))?;
+    match legend_here {
+        true => legend(&mut chart, SeriesLabelPosition::UpperRight),
+        false => Ok(()),
     }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -314,21 +319,14 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("figure2.png");
         draw(&fig, &out).unwrap();
-        let mut png = png::Decoder::new(std::fs::File::open(&out).unwrap())
-            .read_info()
-            .unwrap();
-        let mut px = vec![0; png.output_buffer_size()];
-        let info = png.next_frame(&mut px).unwrap();
-        assert_eq!(
-            (info.width, info.height),
-            (5 * PANEL_W, 2 * PANEL_H + TITLE_H)
-        );
+        let (w, h, px) = heetr_data::preview::read_png(&out).unwrap();
+        assert_eq!((w, h), (5 * PANEL_W, 2 * PANEL_H + TITLE_H));
         for c in &PALETTE[..2] {
             let n = px.chunks(3).filter(|p| *p == [c.0, c.1, c.2]).count();
             assert!(n > 500, "colour {c:?} drawn on {n} pixels");
         }
         // every panel column holds ink of the first method
-        let w = info.width as usize;
+        let w = w as usize;
         for col in 0..5 {
             let ink = px
                 .chunks(3)

@@ -157,15 +157,8 @@ mod tests {
         std::fs::write(&metrics, lines).unwrap();
         let out = tmp.path().join("loss.png");
         plot_metrics(&metrics, &out).unwrap();
-        let mut png = png::Decoder::new(std::fs::File::open(&out).unwrap())
-            .read_info()
-            .unwrap();
-        let mut px = vec![0; png.output_buffer_size()];
-        let info = png.next_frame(&mut px).unwrap();
-        assert_eq!(
-            (info.width, info.height, info.color_type),
-            (W, H, png::ColorType::Rgb)
-        );
+        let (w, h, px) = heetr_data::preview::read_png(&out).unwrap();
+        assert_eq!((w, h), (W, H));
         let has = |c: RGBColor| px.chunks(3).any(|p| p == [c.0, c.1, c.2]);
         assert!(has(COLORS[0]) && has(COLORS[1]), "both series drawn");
         let dark = px.chunks(3).filter(|p| p.iter().all(|&v| v < 60)).count();
