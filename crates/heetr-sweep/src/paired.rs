@@ -253,6 +253,12 @@ pub fn markdown(cmps: &[Comparison]) -> String {
                 .as_deref()
                 .map_or("**pooled**".to_string(), |t| t.to_string());
             let demos = r.demos.map_or("all".to_string(), |d| d.to_string());
+            if r.units == 0 {
+                md.push_str(&format!(
+                    "| {task} | {demos} | 0 | - | - | - | - | - | - |\n"
+                ));
+                continue;
+            }
             md.push_str(&format!(
                 "| {task} | {demos} | {} ({}) | {}/{} | {}/{} | {} / {} | {:+.1} pp | {:+.1} to {:+.1} pp | {:.3} |\n",
                 r.units, r.seeds, r.a_successes, r.units, r.b_successes, r.units, r.a_only, r.b_only,
@@ -315,6 +321,18 @@ mod tests {
         assert_eq!(s.diff, 0.0);
         assert!(s.ci95.0 < 0.0 && s.ci95.1 > 0.0, "{:?}", s.ci95);
         assert_eq!(s.p_mcnemar, 1.0);
+
+        // A stratum with no paired units says so instead of printing a zero difference.
+        let empty: BTreeMap<(String, u32), Stratum> =
+            [(("t".to_string(), 10), Stratum::new())].into();
+        let cmp = Comparison {
+            a: "a".into(),
+            b: "b".into(),
+            a_label: "A".into(),
+            b_label: "B".into(),
+            rows: rows(&[10], &empty),
+        };
+        assert!(markdown(&[cmp]).contains("| t | 10 | 0 | - | - | - | - | - | - |"));
     }
 
     #[test]
