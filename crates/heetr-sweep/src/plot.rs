@@ -25,7 +25,8 @@ type DrawResult = std::result::Result<(), String>;
 pub fn draw(fig: &Figure, path: &Path) -> Result<()> {
     let mse = fig.points.iter().any(|p| p.action_mse_mean.is_some());
     let (cols, rows) = (fig.tasks.len().max(1) as u32, if mse { 2 } else { 1 });
-    let (w, h) = (PANEL_W * cols, PANEL_H * rows + TITLE_H);
+    // at least two panels wide, so the title fits over a one-task figure
+    let (w, h) = ((PANEL_W * cols).max(2 * PANEL_W), PANEL_H * rows + TITLE_H);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     render(fig, &mut buf, (w, h), mse).map_err(|msg| SweepError::Parse {
         path: path.into(),
