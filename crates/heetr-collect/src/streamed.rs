@@ -216,3 +216,29 @@ fn push_chunk(writer: &mut EpisodeWriter, layout: &Layout, c: &Chunk) -> Result<
     }
     Ok(())
 }
+
+/// The end of a streamed import: a stop asked for part way is `CollectError::Stopped` (the
+/// episodes on disk stay valid, a rerun resumes); otherwise the directory is indexed and the
+/// number of episodes it now holds returned.
+pub(crate) fn finish(
+    out: &Path,
+    stopped: bool,
+    done: usize,
+    written: usize,
+    selected: usize,
+) -> Result<usize> {
+    if stopped {
+        return Err(CollectError::Stopped {
+            written: (done + written) as u64,
+            total: selected as u64,
+            now: written as u64,
+            dirs: out.display().to_string(),
+        });
+    }
+    let (dataset, _) =
+        heetr_data::Dataset::open_reporting(out, true).map_err(|source| CollectError::Index {
+            dir: out.to_path_buf(),
+            source,
+        })?;
+    Ok(dataset.len())
+}

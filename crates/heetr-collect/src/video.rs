@@ -15,7 +15,7 @@ use heetr_env::video::{VideoReader, NEXT_TIMEOUT};
 
 use crate::error::{io, CollectError, Result};
 use crate::output::{dataset_name, ensure_writable, file_safe};
-use crate::streamed::{triage, write_episode, Job};
+use crate::streamed::{self, triage, write_episode, Job};
 use crate::summary::StreamSummary;
 use crate::Progress;
 
@@ -162,24 +162,12 @@ pub fn import_video(spec: &VideoSpec, progress: &dyn Progress) -> Result<StreamS
     }
     progress.finish();
     let _ = reader.source.close();
-    if progress.should_stop() && written + failed.len() < todo.len() {
-        return Err(CollectError::Stopped {
-            written: (done + written) as u64,
-            total: selected as u64,
-            now: written as u64,
-            dirs: spec.out.display().to_string(),
-        });
-    }
     let secs = started.elapsed().as_secs_f64();
-    let (dataset, _) = heetr_data::Dataset::open_reporting(&spec.out, true).map_err(|source| {
-        CollectError::Index {
-            dir: spec.out.clone(),
-            source,
-        }
-    })?;
+    let stopped = progress.should_stop() && written + failed.len() < todo.len();
+    let episodes = streamed::finish(&spec.out, stopped, done, written, selected)?;
     Ok(StreamSummary {
         out: spec.out.clone(),
-        episodes: dataset.len(),
+        episodes,
         already_there: done,
         imported: written,
         selected,
