@@ -55,6 +55,9 @@ pub struct Comparison {
 /// Per training seed: (a succeeded, b succeeded) for each start both evaluated.
 type Stratum = BTreeMap<u64, Vec<(bool, bool)>>;
 
+/// Each evaluated cell's variation -> success, keyed by (task, demos, method, seed).
+type Cells<'a> = BTreeMap<(&'a str, u32, &'a str, u64), BTreeMap<u64, bool>>;
+
 /// The spec's `paired` comparisons over the cells that have results.
 pub fn compare_all(spec: &Spec, jobs: &[Job]) -> Result<Vec<Comparison>> {
     let label = |name: &str| {
@@ -64,12 +67,30 @@ pub fn compare_all(spec: &Spec, jobs: &[Job]) -> Result<Vec<Comparison>> {
             .and_then(|m| m.label.clone())
             .unwrap_or_else(|| name.to_string())
     };
+    // every cell's report read once, however many pairs it takes part in
+    let mut cells = Cells::new();
+    if !spec.paired.is_empty() {
+        for j in jobs {
+            if let JobKind::Cell {
+                task,
+                demos,
+                method,
+                seed,
+                ..
+            } = &j.kind
+            {
+                if let Some(eps) = episodes(j)? {
+                    cells.insert((task.as_str(), *demos, method.as_str(), *seed), eps);
+                }
+            }
+        }
+    }
     let mut out = Vec::new();
     for [a, b] in &spec.paired {
         let mut strata = BTreeMap::new();
         for task in &spec.grid.tasks {
             for &demos in &spec.grid.demos {
-                strata.insert((task.clone(), demos), stratum(jobs, task, demos, a, b)?);
+                strata.insert((task.clone(), demos), stratum(&cells, task, demos, a, b));
             }
         }
         out.push(Comparison {
@@ -184,28 +205,13 @@ pub fn mcnemar_exact(n01: usize, n10: usize) -> f64 {
 }
 
 /// Per seed, the starts both methods' cells of (task, demos) evaluated, matched by variation.
-fn stratum(jobs: &[Job], task: &str, demos: u32, a: &str, b: &str) -> Result<Stratum> {
-    let mut per_method: [BTreeMap<u64, BTreeMap<u64, bool>>; 2] = Default::default();
-    for j in jobs {
-        if let JobKind::Cell {
-            task: t,
-            demos: d,
-            method,
-            seed,
-            ..
-        } = &j.kind
-        {
-            let side = [a, b].iter().position(|m| m == method);
-            if let (true, Some(side)) = (t == task && *d == demos, side) {
-                if let Some(eps) = episodes(j)? {
-                    per_method[side].insert(*seed, eps);
-                }
-            }
-        }
-    }
+fn stratum(cells: &Cells, task: &str, demos: u32, a: &str, b: &str) -> Stratum {
     let mut s = Stratum::new();
-    for (seed, ea) in &per_method[0] {
-        if let Some(eb) = per_method[1].get(seed) {
+    for ((t, d, m, seed), ea) in cells {
+        if (*t, *d, *m) != (task, demos, a) {
+            continue;
+        }
+        if let Some(eb) = cells.get(&(task, demos, b, *seed)) {
             let pairs = ea
                 .iter()
                 .filter_map(|(v, sa)| eb.get(v).map(|sb| (*sa, *sb)))
@@ -213,7 +219,7 @@ fn stratum(jobs: &[Job], task: &str, demos: u32, a: &str, b: &str) -> Result<Str
             s.insert(*seed, pairs);
         }
     }
-    Ok(s)
+    s
 }
 
 /// variation -> success of a cell's eval report, None when it has none yet.
