@@ -3,13 +3,15 @@
 #
 #   scripts/figure2.sh [--budget tiny|cpu|paper] [--launcher local|slurm] [--seeds N] [--out DIR]
 #                      [--tasks T1,T2] [--pretrain-steps N] [--cell-steps N] [--device D]
-#                      [-j K] [--plot-only] [-- EXTRA `heetr sweep run` FLAGS]
+#                      [--md-doses N1,N2] [-j K] [--plot-only] [-- EXTRA `heetr sweep run` FLAGS]
 #
 # Steps: collect (reused when already there) -> write DIR/figure2.toml (the sweep spec) ->
 # `heetr sweep run` (pretrain HEETR = MD video p=0.3 + MS p=0.7, and HEETR (no video) = MS only;
 # then per target task x demos x method x seed one training + eval cell) -> aggregate
 # (DIR/figure2.csv, .json, .md with the paired comparisons, and the plot DIR/figure2.png, drawn
-# by `heetr sweep aggregate`).
+# by `heetr sweep aggregate`). Every checkpoint a cell's run kept is evaluated (`checkpoints =
+# "every"`): the tables report the final one (ours) and PLEX's best-of-N beside it; the cells
+# share the expert's rollouts from the eval starts (DIR/expert-cache).
 #
 # Budgets:
 #   tiny   1 target task (door-lock), 5 demos, 2 cells (no pretraining, HEETR), tiny model and
@@ -28,6 +30,10 @@
 #          with a heetr built `--features cuda`, docs/TRAINING.md "GPUs").
 # --tasks (target tasks, e.g. door-lock-v3), --pretrain-steps and --cell-steps override the budget's;
 # --device (default cpu: cpu, cuda[:N], wgpu[:N]) is where every training and eval policy runs.
+# --md-doses 135 adds the dose response: per N one more HEETR pretraining on N of the MD videos
+# (`filter.max_episodes = N`: round-robin over the MD tasks, so every task keeps some), the same
+# steps and MS data, and its method "HEETR (MD N)" in every cell, paired with HEETR and with
+# HEETR (no video) (0 MD videos).
 # Rerunning is idempotent: finished cells are skipped, failed ones rerun (`heetr sweep status`).
 # With --launcher slurm the script returns once everything is submitted (nothing has to stay
 # running); run it again with --plot-only when `heetr sweep status DIR/figure2.toml` shows done.
@@ -36,10 +42,10 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
 BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR="" PLOT_ONLY=0 EXTRA=()
-TASKS_OPT="" PRE_OPT="" CELL_OPT="" DEVICE=cpu
+TASKS_OPT="" PRE_OPT="" CELL_OPT="" DEVICE=cpu DOSES=""
 while [ $# -gt 0 ]; do
   case "$1" in
-    --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--pretrain-steps|--cell-steps|--device)
+    --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--pretrain-steps|--cell-steps|--device|--md-doses)
       [ $# -ge 2 ] || { echo "figure2.sh: $1 needs a value" >&2; exit 2; } ;;
   esac
   case "$1" in
@@ -48,6 +54,7 @@ while [ $# -gt 0 ]; do
     --pretrain-steps) PRE_OPT=$2; shift 2 ;;
     --cell-steps) CELL_OPT=$2; shift 2 ;;
     --device) DEVICE=$2; shift 2 ;;
+    --md-doses) DOSES=${2//,/ }; shift 2 ;;
     --launcher) LAUNCHER=$2; shift 2 ;;
     --seeds) SEEDS=$2; shift 2 ;;
     --out) OUT=$2; shift 2 ;;
@@ -62,7 +69,7 @@ case "$BUDGET" in tiny|cpu|paper) ;; *) echo "figure2.sh: --budget must be tiny,
 case "$LAUNCHER" in local|slurm) ;; *) echo "figure2.sh: --launcher must be local or slurm" >&2; exit 2 ;; esac
 source "$ROOT/scripts/lib/common.sh"
 check_device "$DEVICE"
-for v in "$PRE_OPT" "$CELL_OPT" "$SEEDS"; do
+for v in "$PRE_OPT" "$CELL_OPT" "$SEEDS" $DOSES; do
   [[ -z $v || $v =~ ^[1-9][0-9]*$ ]] || { echo "figure2.sh: steps and --seeds must be positive integers (got '$v')" >&2; exit 2; }
 done
 OUT=${OUT:-runs/figure2-$BUDGET}
@@ -108,6 +115,10 @@ PAR=${PAR:-1}
 PRE_STEPS=${PRE_OPT:-$PRE_STEPS}; CELL_STEPS=${CELL_OPT:-$CELL_STEPS}
 STEPSET="\"train.device=$DEVICE\"${STEPSET:+, $STEPSET}"
 SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))
+if [ -n "$DOSES" ]; then
+  [[ $PRETRAINS == *no-video* ]] || { echo "figure2.sh: --md-doses needs a budget with HEETR (no video) (cpu or paper)" >&2; exit 2; }
+  for n in $DOSES; do PRETRAINS="$PRETRAINS heetr-md$n"; METHODS="$METHODS, \"heetr-md$n\""; done
+fi
 
 # ---------------------------------------------------------------- collect
 if [ "$PLOT_ONLY" = 0 ]; then
@@ -139,7 +150,10 @@ PSET=$(steps_set "$PRE_STEPS"); CSET=$(steps_set "$CELL_STEPS")
   echo "# Written by scripts/figure2.sh --budget $BUDGET; rerun the script to regenerate."
   echo "out = \"$OUT\""
   case "$METHODS" in
-    *no-video*) echo 'paired = [["heetr", "no-video"], ["heetr", "no-pretraining"], ["no-video", "no-pretraining"]]' ;;
+    *no-video*)
+      pairs='["heetr", "no-video"], ["heetr", "no-pretraining"], ["no-video", "no-pretraining"]'
+      for n in $DOSES; do pairs="$pairs, [\"heetr-md$n\", \"no-video\"], [\"heetr\", \"heetr-md$n\"]"; done
+      echo "paired = [$pairs]" ;;
     *) echo 'paired = [["heetr", "no-pretraining"]]' ;;
   esac
   echo "heetr = \"$HEETR\""
@@ -150,6 +164,9 @@ PSET=$(steps_set "$PRE_STEPS"); CSET=$(steps_set "$CELL_STEPS")
     if [ "$p" = heetr ]; then
       echo "config = \"configs/metaworld/pretrain-heetr$SFX.toml\""
       echo "set = [\"datasets.0.path=$DATA/md-pretrain\", \"datasets.1.path=$DATA/ms-pretrain\"${PSET:+, $PSET}]"
+    elif [[ $p == heetr-md* ]]; then
+      echo "config = \"configs/metaworld/pretrain-heetr$SFX.toml\""
+      echo "set = [\"datasets.0.path=$DATA/md-pretrain\", \"datasets.0.filter.max_episodes=${p#heetr-md}\", \"datasets.1.path=$DATA/ms-pretrain\"${PSET:+, $PSET}]"
     else
       echo "config = \"configs/metaworld/pretrain-no-video$SFX.toml\""
       echo "set = [\"datasets.0.path=$DATA/ms-pretrain\"${PSET:+, $PSET}]"
@@ -181,6 +198,18 @@ label = "HEETR"
 init = "heetr"
 config = "configs/metaworld/finetune$SFX.toml"
 set = ["datasets.0.path=$DATA/target"${CSET:+, $CSET}]
+EOF
+  for n in $DOSES; do cat <<EOF
+
+[[method]]
+name = "heetr-md$n"
+label = "HEETR (MD $n)"
+init = "heetr-md$n"
+config = "configs/metaworld/finetune$SFX.toml"
+set = ["datasets.0.path=$DATA/target"${CSET:+, $CSET}]
+EOF
+  done
+  cat <<EOF
 
 [grid]
 tasks = [$TASKS]
@@ -194,6 +223,7 @@ set = ['datasets.0.filter.tasks=["{task}"]', "datasets.0.filter.shortest={demos}
 [eval]
 episodes = $EPISODES
 max_steps = $MAX_STEPS
+checkpoints = "every"
 args = ["--seed", "{seed}", "--device", "$DEVICE", "--python", "$PY"]
 EOF
 } > "$SPEC.tmp"

@@ -4,7 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
-use heetr_eval::{checkpoint_groups, evaluate, EpisodeResult, EvalSpec, GoalMode, PolicySpec};
+use heetr_eval::{
+    checkpoint_groups, evaluate, CheckpointChoice, EpisodeResult, EvalSpec, GoalMode, PolicySpec,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -81,9 +83,18 @@ pub struct EvalArgs {
     /// Seeds the choice of demo goals.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Use each run's best checkpoint by validation loss (reported as best-of-N), not the final one.
-    #[arg(long)]
+    /// Keep the expert's rollout from each start in DIR and reuse it on later evaluations of the
+    /// same task, split, cameras, resolution and step cap (expert goals): a sweep's cells share
+    /// one. Results are the same with or without it.
+    #[arg(long, value_name = "DIR")]
+    pub expert_cache: Option<PathBuf>,
+    /// Use each run's best checkpoint by validation loss (labelled best-val), not the final one.
+    #[arg(long, conflicts_with = "every_checkpoint")]
     pub best: bool,
+    /// Evaluate every step checkpoint each run kept, a group each (`run@step-NNNNNN`): the max
+    /// over a run's groups is PLEX's best-of-N (selected on these very starts: optimistic).
+    #[arg(long)]
+    pub every_checkpoint: bool,
     /// Camera for the expert's videos (checkpoints use their own cameras).
     #[arg(long, default_value = "corner")]
     pub camera: String,
@@ -110,7 +121,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let groups = if args.policy.is_some() {
         vec![("expert".to_string(), PolicySpec::Expert)]
     } else {
-        checkpoint_groups(&expand_seeds(&args.checkpoint, &args.seeds)?, args.best)?
+        let choice = match (args.best, args.every_checkpoint) {
+            (true, _) => CheckpointChoice::BestVal,
+            (_, true) => CheckpointChoice::Every,
+            _ => CheckpointChoice::Final,
+        };
+        checkpoint_groups(&expand_seeds(&args.checkpoint, &args.seeds)?, choice)?
     };
     let python = heetr_env::python::discover(args.python.as_deref())?;
     let server = heetr_env::ServerConfig::new(python);
@@ -131,6 +147,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         workers: args.workers,
         device: args.device.clone(),
         goal,
+        expert_cache: args.expert_cache.clone(),
         videos: args.video,
         out: args.out.clone(),
         seed: args.seed,

@@ -406,3 +406,88 @@ fn split_train_starts_from_the_variations_demos_were_collected_from() {
         "test starts {test:?} overlap the demos' {collected:?}"
     );
 }
+
+/// The expert cache changes nothing but the time: a fresh eval, one that fills the cache and one
+/// that reads it give the same episodes (success, length, action MSE); the cache is a dataset of
+/// one episode per start. `--every-checkpoint` scores every step checkpoint of a run as a group.
+#[test]
+fn expert_cache_gives_the_same_report_and_every_checkpoint_a_group_each() {
+    let Some(py) = venv_python() else { return };
+    let d = tempfile::tempdir().unwrap();
+    let run_dir = d.path().join("run");
+    let ckpt = tiny_checkpoint(d.path(), &["corner"], 4);
+    for step in ["step-000010", "step-000020"] {
+        let to = run_dir.join("checkpoints").join(step);
+        std::fs::create_dir_all(&to).unwrap();
+        for f in std::fs::read_dir(&ckpt).unwrap() {
+            let f = f.unwrap().path();
+            std::fs::copy(&f, to.join(f.file_name().unwrap())).unwrap();
+        }
+    }
+    let cache = d.path().join("cache");
+    let eval = |name: &str, extra: &[&str]| {
+        let out = d.path().join(name);
+        let mut args = vec![
+            "eval",
+            "--checkpoint",
+            run_dir.to_str().unwrap(),
+            "--task",
+            "door-lock",
+            "--episodes",
+            "2",
+            "--max-steps",
+            "40",
+            "--every-checkpoint",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = heetr(&args, &py);
+        assert!(o.status.success(), "{}", text(&o));
+        results(&out)
+    };
+    let episodes = |r: &serde_json::Value| -> Vec<String> {
+        let mut v = Vec::new();
+        for g in r["groups"].as_array().unwrap() {
+            for e in g["episodes"].as_array().unwrap() {
+                v.push(format!(
+                    "{} {} {} {}",
+                    e["variation"], e["success"], e["length"], e["expert_state_action_mse"]
+                ));
+            }
+        }
+        v
+    };
+    let fresh = eval("fresh", &[]);
+    let groups: Vec<(&str, u64)> = fresh["groups"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| (g["name"].as_str().unwrap(), g["step"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(groups, [("run@step-000010", 10), ("run@step-000020", 20)]);
+    let cache_arg = ["--expert-cache", cache.to_str().unwrap()];
+    let filled = eval("filled", &cache_arg);
+    let read = eval("read", &cache_arg);
+    assert_eq!(episodes(&fresh), episodes(&filled));
+    assert_eq!(episodes(&fresh), episodes(&read));
+    let dirs: Vec<PathBuf> = std::fs::read_dir(&cache)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(dirs.len(), 1, "one key folder: {dirs:?}");
+    for v in ["v000000.mcap", "v000001.mcap", "key.json"] {
+        assert!(dirs[0].join(v).is_file(), "{v} in {}", dirs[0].display());
+    }
+    let key = std::fs::read_to_string(dirs[0].join("key.json")).unwrap();
+    assert!(
+        key.contains("door-lock-v3") && key.contains("\"max_steps\": 40"),
+        "{key}"
+    );
+    // a cached file that cannot be read is rolled out again, and the numbers stay the same
+    std::fs::write(dirs[0].join("v000001.mcap"), b"not mcap").unwrap();
+    let again = eval("again", &cache_arg);
+    assert_eq!(episodes(&fresh), episodes(&again));
+    let o = run(heetr_cmd().args(["data", "validate", dirs[0].to_str().unwrap()]));
+    assert!(o.status.success(), "{}", text(&o));
+}

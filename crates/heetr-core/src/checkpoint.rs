@@ -50,7 +50,7 @@ pub enum Pick {
 pub struct Chosen {
     /// Holds `config.json` and `model.safetensors`.
     pub dir: PathBuf,
-    /// `final`, or `best-of-N` (N = step checkpoints the run kept), so a number selected over
+    /// `final`, or `best-val` (chosen by the run's validation metric), so a number selected over
     /// checkpoints is never mistaken for a final one.
     pub label: String,
 }
@@ -114,7 +114,7 @@ pub fn choose(path: &Path, pick: Pick) -> Result<Chosen> {
     let best = ckpts.join(BEST);
     let best = || Chosen {
         dir: best.clone(),
-        label: format!("best-of-{}", steps.len().max(1)),
+        label: "best-val".into(),
     };
     match pick {
         Pick::Best | Pick::BestElseLast if is_checkpoint(&ckpts.join(BEST)) => Ok(best()),
@@ -350,7 +350,7 @@ mod tests {
         assert!(e.contains("no checkpoints/best"), "{e}");
         fake_checkpoint(&c.join(BEST));
         let best = choose(run, Pick::Best).unwrap();
-        assert_eq!((best.dir, best.label.as_str()), (c.join(BEST), "best-of-2"));
+        assert_eq!((best.dir, best.label.as_str()), (c.join(BEST), "best-val"));
         assert_eq!(choose(run, Pick::BestElseLast).unwrap().dir, c.join(BEST));
         // A checkpoint directory, or a file in one, is itself.
         let step = c.join("step-000010");

@@ -69,14 +69,27 @@ impl Agent for PolicyAgent {
     fn act(&mut self, obs: &Observation) -> Result<Vec<f64>> {
         let frames: Vec<&[u8]> = obs.images.iter().map(|i| i.data.as_slice()).collect();
         let proprio: Vec<f32> = obs.proprio.iter().map(|&x| x as f32).collect();
+        self.act_on(&frames, &proprio)
+    }
+}
+
+impl PolicyAgent {
+    /// The action for one observation given as frames (one per camera) and proprio, clamped to
+    /// the action bounds.
+    pub fn act_on(&mut self, frames: &[&[u8]], proprio: &[f32]) -> Result<Vec<f64>> {
         let a = self
             .policy
-            .act(&frames, self.feed_proprio.then_some(proprio.as_slice()))
+            .act(frames, self.feed_proprio.then_some(proprio))
             .map_err(EvalError::Model)?;
         Ok(a.iter()
-            .zip(self.low.iter().zip(&self.high))
-            .map(|(&x, (&lo, &hi))| (x as f64).clamp(lo, hi))
+            .enumerate()
+            .map(|(i, &x)| self.clamp(i, x as f64))
             .collect())
+    }
+
+    /// `x` clamped to action dimension `i`'s bounds.
+    pub fn clamp(&self, i: usize, x: f64) -> f64 {
+        x.clamp(self.low[i], self.high[i])
     }
 }
 
@@ -84,16 +97,19 @@ impl Agent for PolicyAgent {
 #[derive(Debug, Clone)]
 pub struct CheckpointRef {
     pub dir: PathBuf,
-    /// `final` or `best-of-N`.
+    /// `final`, `best-val` (the run's best by validation) or `step-NNNNNN` (one of every kept
+    /// checkpoint, PLEX's best-of-N protocol).
     pub label: String,
+    /// The training step of a `step-NNNNNN` checkpoint.
+    pub step: Option<u64>,
     pub config: ModelConfig,
     /// sha256 of `config.json`, recorded with the numbers.
     pub config_hash: String,
 }
 
 /// Accepts a checkpoint directory, a file inside one, or a run directory. For a run directory the
-/// final checkpoint is used, or with `best` the best by validation loss, labelled best-of-N
-/// (N = how many checkpoints the run kept), so nobody mistakes a selected number for a final one.
+/// final checkpoint is used, or with `best` the best by validation loss, labelled `best-val`, so
+/// nobody mistakes a selected number for a final one.
 pub fn resolve_checkpoint(path: &Path, best: bool) -> Result<CheckpointRef> {
     use heetr_core::checkpoint::{choose, Pick};
     let pick = if best { Pick::Best } else { Pick::Last };
@@ -110,9 +126,31 @@ pub fn resolve_checkpoint(path: &Path, best: bool) -> Result<CheckpointRef> {
     Ok(CheckpointRef {
         dir,
         label,
+        step: None,
         config,
         config_hash,
     })
+}
+
+/// Every step checkpoint a run directory kept, oldest first, each labelled `step-NNNNNN`.
+pub fn every_checkpoint(run: &Path) -> Result<Vec<CheckpointRef>> {
+    let steps = heetr_core::checkpoint::step_checkpoints(run);
+    if steps.is_empty() {
+        return Err(EvalError::Input(format!(
+            "--every-checkpoint: {} is not a run directory with step checkpoints in {}/",
+            run.display(),
+            heetr_core::checkpoint::RUN_CHECKPOINTS
+        )));
+    }
+    steps
+        .into_iter()
+        .map(|(step, dir)| {
+            let mut c = resolve_checkpoint(&dir, false)?;
+            c.label = format!("{}{step:06}", heetr_core::checkpoint::STEP_PREFIX);
+            c.step = Some(step);
+            Ok(c)
+        })
+        .collect()
 }
 
 pub fn load_model(ckpt: &CheckpointRef, device: &Device) -> Result<Heetr> {

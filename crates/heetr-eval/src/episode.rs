@@ -9,8 +9,9 @@ use rand::{Rng, SeedableRng};
 
 use crate::agent::{load_model, Agent, ExpertAgent, PolicyAgent};
 use crate::error::{EvalError, Result};
+use crate::expert_cache::{ExpertCache, ExpertRollout, ExpertStep};
 use crate::report::EpisodeResult;
-use crate::run::{EvalSpec, PolicySpec};
+use crate::spec::{EvalSpec, PolicySpec};
 use crate::video::VideoRecorder;
 
 /// Episode `index` of group `group`.
@@ -37,6 +38,8 @@ pub(crate) struct Episodes<'a> {
     pub(crate) info: &'a EnvInfo,
     pub(crate) cameras: &'a [String],
     pub(crate) demo: Option<DemoGoals>,
+    /// `--expert-cache`: expert rollouts shared with earlier and parallel evaluations.
+    pub(crate) expert_cache: Option<ExpertCache>,
     pub(crate) device: &'a Device,
 }
 
@@ -58,9 +61,6 @@ type Setup = (
     bool,
     Option<(f64, f64)>,
 );
-
-/// The observations the expert acted on, each with its action.
-type Trajectory = Vec<(Observation, Vec<f64>)>;
 
 pub(crate) fn make_spec(spec: &EvalSpec, cameras: &[String]) -> MakeSpec {
     MakeSpec {
@@ -152,15 +152,22 @@ impl Episodes<'_> {
             let goal = d[rng.gen_range(0..d.len())].clone();
             return Ok((Box::new(agent()), Some(goal), false, None));
         }
-        let (goal, failed, trajectory) = expert_goal(env, variation, self.spec)?;
-        let mse = expert_state_action_mse(
-            &mut agent(),
-            &goal,
-            &trajectory,
-            &info.action_low,
-            &info.action_high,
-        )?;
-        Ok((Box::new(agent()), Some(goal), failed, mse))
+        let expert = self.expert_rollout(env, variation)?;
+        let mse = expert_state_action_mse(&mut agent(), &expert)?;
+        Ok((Box::new(agent()), Some(expert.goal), expert.failed, mse))
+    }
+
+    /// The expert's rollout from `variation`: from the cache when it has it, else rolled out
+    /// (and stored).
+    fn expert_rollout(&self, env: &mut EnvClient, variation: u64) -> Result<ExpertRollout> {
+        if let Some(r) = self.expert_cache.as_ref().and_then(|c| c.load(variation)) {
+            return Ok(r);
+        }
+        let r = expert_goal(env, variation, self.spec)?;
+        if let Some(c) = &self.expert_cache {
+            c.store(variation, &r)?;
+        }
+        Ok(r)
     }
 
     /// Writes the episode's GIF (the goal beside each frame) and returns its file name.
@@ -230,21 +237,25 @@ fn rollout(
 
 /// The expert's first-success frame from `variation` (or its last frame, flagged), and its
 /// trajectory to it.
-fn expert_goal(
-    env: &mut EnvClient,
-    variation: u64,
-    spec: &EvalSpec,
-) -> Result<(Vec<Vec<u8>>, bool, Trajectory)> {
+fn expert_goal(env: &mut EnvClient, variation: u64, spec: &EvalSpec) -> Result<ExpertRollout> {
     let mut obs = env.reset(spec.split, variation, true)?;
-    let mut trajectory = Vec::new();
+    let mut steps = Vec::new();
     loop {
         if obs.success || obs.truncated || obs.t >= spec.max_steps {
-            let frames = obs.images.iter().map(|i| i.data.clone()).collect();
-            return Ok((frames, !obs.success, trajectory));
+            return Ok(ExpertRollout {
+                goal: obs.images.into_iter().map(|i| i.data).collect(),
+                failed: !obs.success,
+                steps,
+            });
         }
         let a = obs.expert_action.clone().ok_or(EvalError::NoExpertAction)?;
         let next = env.step(&a, true)?;
-        trajectory.push((std::mem::replace(&mut obs, next), a));
+        let seen = std::mem::replace(&mut obs, next);
+        steps.push(ExpertStep {
+            frames: seen.images.into_iter().map(|i| i.data).collect(),
+            proprio: seen.proprio.iter().map(|&x| x as f32).collect(),
+            action: a.iter().map(|&x| x as f32).collect(),
+        });
     }
 }
 
@@ -253,18 +264,16 @@ fn expert_goal(
 /// held-out starts, a graded signal where success rates are all 0 or all 1. Also returns the
 /// MSE of always acting 0 (the expert actions' mean square) as the yardstick.
 fn expert_state_action_mse(
-    agent: &mut dyn Agent,
-    goal: &[Vec<u8>],
-    trajectory: &Trajectory,
-    low: &[f64],
-    high: &[f64],
+    agent: &mut PolicyAgent,
+    expert: &ExpertRollout,
 ) -> Result<Option<(f64, f64)>> {
-    agent.reset(Some(goal))?;
+    agent.reset(Some(&expert.goal))?;
     let (mut sum, mut zero, mut n) = (0.0, 0.0, 0usize);
-    for (obs, expert) in trajectory {
-        let a = agent.act(obs)?;
-        for (i, (&p, &e)) in a.iter().zip(expert).enumerate() {
-            let e = e.clamp(low[i], high[i]);
+    for s in &expert.steps {
+        let frames: Vec<&[u8]> = s.frames.iter().map(|f| f.as_slice()).collect();
+        let a = agent.act_on(&frames, &s.proprio)?;
+        for (i, (&p, &e)) in a.iter().zip(&s.action).enumerate() {
+            let e = agent.clamp(i, e as f64);
             sum += (p - e) * (p - e);
             zero += e * e;
             n += 1;

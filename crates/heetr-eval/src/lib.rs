@@ -11,15 +11,19 @@
 pub mod agent;
 mod episode;
 mod error;
+mod expert_cache;
 mod report;
 pub mod run;
+mod spec;
 pub mod stats;
 pub mod video;
 
-pub use agent::{resolve_checkpoint, Agent, CheckpointRef, ExpertAgent, PolicyAgent};
+pub use agent::{
+    every_checkpoint, resolve_checkpoint, Agent, CheckpointRef, ExpertAgent, PolicyAgent,
+};
 pub use error::{EvalError, Result};
 pub use run::{
-    checkpoint_groups, evaluate, EpisodeResult, EvalReport, EvalSpec, GoalMode, GroupResult,
-    PolicySpec, Progress,
+    checkpoint_groups, evaluate, CheckpointChoice, EpisodeResult, EvalReport, EvalSpec, GoalMode,
+    GroupResult, PolicySpec, Progress,
 };
 pub use stats::{mean_std, wilson95, MeanStd};

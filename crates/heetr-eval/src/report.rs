@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use heetr_env::EnvInfo;
 use serde::Serialize;
 
-use crate::run::{EvalSpec, PolicySpec};
+use crate::spec::{EvalSpec, PolicySpec};
 use crate::stats::{mean_std, wilson95, MeanStd};
 
 #[derive(Debug, Clone, Serialize)]
@@ -40,8 +40,12 @@ pub struct GroupResult {
     pub policy: String,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub checkpoint: Option<String>,
-    /// `final`, or `best-of-N` when the best checkpoint was asked for.
+    /// `final`, `best-val` (the run's best by validation) or `step-NNNNNN` (every checkpoint
+    /// evaluated: the max over a run's groups is PLEX's best-of-N).
     pub checkpoint_label: String,
+    /// The training step of a `step-NNNNNN` group.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub step: Option<u64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub config_hash: Option<String>,
     pub episodes_run: usize,
@@ -100,13 +104,14 @@ pub(crate) fn group_result(name: &str, policy: &PolicySpec, slots: Vec<Slot>) ->
     }
     let successes = episodes.iter().filter(|e| e.success).count();
     let n = episodes.len();
-    let (ckpt, label, hash, pol) = match policy {
-        PolicySpec::Expert => (None, "n/a".to_string(), None, "expert".to_string()),
+    let (ckpt, label, hash, pol, step) = match policy {
+        PolicySpec::Expert => (None, "n/a".to_string(), None, "expert".to_string(), None),
         PolicySpec::Checkpoint(c) => (
             Some(c.dir.display().to_string()),
             c.label.clone(),
             Some(c.config_hash.clone()),
             "checkpoint".to_string(),
+            c.step,
         ),
     };
     GroupResult {
@@ -114,6 +119,7 @@ pub(crate) fn group_result(name: &str, policy: &PolicySpec, slots: Vec<Slot>) ->
         policy: pol,
         checkpoint: ckpt,
         checkpoint_label: label,
+        step,
         config_hash: hash,
         episodes_run: n,
         successes,

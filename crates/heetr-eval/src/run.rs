@@ -5,68 +5,15 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use heetr_env::{Dispatch, EnvClient, EnvInfo, EnvPool, ServerConfig, Split};
+use heetr_env::{Dispatch, EnvClient, EnvInfo, EnvPool, ServerConfig};
 
-use crate::agent::{resolve_checkpoint, CheckpointRef};
+use crate::agent::{every_checkpoint, resolve_checkpoint, CheckpointRef};
 use crate::episode::{make_spec, Episodes, Job, Lane};
 use crate::error::{EvalError, Result};
+use crate::expert_cache::ExpertCache;
 use crate::report::{group_result, report, Slot};
 pub use crate::report::{EpisodeResult, EvalReport, GroupResult};
-
-/// Where an episode's goal image comes from.
-#[derive(Debug, Clone, PartialEq)]
-pub enum GoalMode {
-    /// Roll the scripted expert out from the same initial state (`reset` of the same variation is
-    /// bit-identical) and take its first-success frame; then reset again for the policy.
-    Expert,
-    /// The first-success frame of a random training demonstration of the task (PLEX's protocol:
-    /// the goal then shows a different scene configuration than the episode's).
-    Demo { dataset: PathBuf },
-}
-
-impl GoalMode {
-    pub(crate) fn name(&self) -> &'static str {
-        match self {
-            GoalMode::Expert => "expert",
-            GoalMode::Demo { .. } => "demo",
-        }
-    }
-}
-
-/// One group of episodes: the scripted expert, or one training seed's checkpoint.
-#[derive(Debug, Clone)]
-pub enum PolicySpec {
-    Expert,
-    Checkpoint(Box<CheckpointRef>),
-}
-
-#[derive(Debug, Clone)]
-pub struct EvalSpec {
-    pub suite: String,
-    pub task: String,
-    /// Cameras for the expert's videos (a checkpoint's own cameras are used for checkpoints).
-    pub cameras: Vec<String>,
-    pub resolution: u32,
-    pub episodes: usize,
-    pub max_steps: u32,
-    /// `info.success` must hold this many consecutive steps. PLEX: 5.
-    pub success_hold: u32,
-    /// Which variation split the starts come from: `Test` (default; disjoint from the train
-    /// split that collection uses for demos) or `Train` (exactly the starts demos were collected
-    /// from: episode `i` of `heetr collect` is train variation `i`).
-    pub split: Split,
-    /// Evaluation variations are `first_variation ..` of `split`.
-    pub first_variation: u64,
-    pub workers: usize,
-    /// Where the policy runs (heetr-core's device names: `cpu`, `cuda:N`, `wgpu`...).
-    pub device: String,
-    pub goal: GoalMode,
-    /// Write GIFs of the first `videos` episodes of each group.
-    pub videos: usize,
-    pub out: PathBuf,
-    /// Seeds the demo-goal choice.
-    pub seed: u64,
-}
+pub use crate::spec::{EvalSpec, GoalMode, PolicySpec};
 
 /// What a worker reports as episodes finish, for the progress bar.
 pub trait Progress: Sync {
@@ -225,6 +172,12 @@ pub fn evaluate(
         }
         _ => None,
     };
+    let expert_cache = match (&spec.expert_cache, &spec.goal) {
+        (Some(root), GoalMode::Expert) if any_ckpt => {
+            Some(ExpertCache::open(root, spec, &info, &cameras)?)
+        }
+        _ => None,
+    };
     let workers = spec.workers.clamp(1, spec.episodes * groups.len());
     let pool = EnvPool::grow(server, vec![probe], workers)?;
     let episodes = Episodes {
@@ -233,6 +186,7 @@ pub fn evaluate(
         info: &info,
         cameras: &cameras,
         demo,
+        expert_cache,
         device: &device,
     };
     let queue = pool.run(
@@ -356,25 +310,64 @@ impl Dispatch<EpisodeResult, EvalError> for Queue<'_> {
     }
 }
 
-/// Resolves `--checkpoint` values into groups named after their run directories.
-pub fn checkpoint_groups(paths: &[PathBuf], best: bool) -> Result<Vec<(String, PolicySpec)>> {
+/// Which checkpoints of each run directory to evaluate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CheckpointChoice {
+    /// The newest step checkpoint: the number a run ends with (ours).
+    Final,
+    /// The best by the run's validation metric (`best-val`).
+    BestVal,
+    /// Every kept step checkpoint, a group each: the max over them per seed is PLEX's
+    /// best-of-N, selected on the evaluation's own starts (optimistic, and labelled so).
+    Every,
+}
+
+/// Resolves `--checkpoint` values into groups named after their run directories (with
+/// `@step-NNNNNN` per checkpoint under [`CheckpointChoice::Every`]).
+pub fn checkpoint_groups(
+    paths: &[PathBuf],
+    choice: CheckpointChoice,
+) -> Result<Vec<(String, PolicySpec)>> {
     let mut groups = Vec::new();
     for p in paths {
-        let c = resolve_checkpoint(p, best)?;
         let name = p
             .file_name()
             .map(|n| n.to_string_lossy().to_string())
             .unwrap_or_else(|| p.display().to_string());
-        groups.push((name, PolicySpec::Checkpoint(Box::new(c))));
+        let refs = match choice {
+            CheckpointChoice::Every => every_checkpoint(p)?,
+            c => vec![resolve_checkpoint(p, c == CheckpointChoice::BestVal)?],
+        };
+        for c in refs {
+            groups.push((name.clone(), PolicySpec::Checkpoint(Box::new(c))));
+        }
     }
     // Names label table rows and video files: when file names repeat (runs/s0/ckpt,
     // runs/s1/ckpt), use the whole paths.
     let mut names: Vec<&String> = groups.iter().map(|(n, _)| n).collect();
+    names.dedup();
+    let runs = names.len();
     names.sort();
     names.dedup();
-    if names.len() < groups.len() {
-        for ((name, _), p) in groups.iter_mut().zip(paths) {
-            *name = p.display().to_string();
+    if names.len() < runs {
+        let mut i = 0;
+        for p in paths {
+            let n = match choice {
+                CheckpointChoice::Every => heetr_core::checkpoint::step_checkpoints(p).len(),
+                _ => 1,
+            };
+            for (name, _) in &mut groups[i..i + n] {
+                *name = p.display().to_string();
+            }
+            i += n;
+        }
+    }
+    for (name, policy) in &mut groups {
+        if let PolicySpec::Checkpoint(c) = policy {
+            if choice == CheckpointChoice::Every {
+                name.push('@');
+                name.push_str(&c.label);
+            }
         }
     }
     Ok(groups)

@@ -8,7 +8,8 @@ use heetr_core::checkpoint::{CONFIG_FILE, WEIGHTS_FILE};
 use heetr_core::ModelConfig;
 use heetr_eval::video::VideoRecorder;
 use heetr_eval::{
-    checkpoint_groups, mean_std, resolve_checkpoint, wilson95, EvalError, PolicySpec,
+    checkpoint_groups, mean_std, resolve_checkpoint, wilson95, CheckpointChoice, EvalError,
+    PolicySpec,
 };
 use sha2::Digest;
 
@@ -97,7 +98,7 @@ fn checkpoint_groups_name_runs_and_label_the_choice() {
     let (last0, best0) = fake_run(&s0, &cfg);
     fake_run(&s1, &cfg);
 
-    let groups = checkpoint_groups(&[s0.clone(), s1.clone()], false).unwrap();
+    let groups = checkpoint_groups(&[s0.clone(), s1.clone()], CheckpointChoice::Final).unwrap();
     let names: Vec<&str> = groups.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, ["s0", "s1"]);
     let c = checkpoint(&groups[0].1);
@@ -109,19 +110,38 @@ fn checkpoint_groups_name_runs_and_label_the_choice() {
     let bytes = std::fs::read(last0.join(CONFIG_FILE)).unwrap();
     assert_eq!(c.config_hash, format!("{:x}", sha2::Sha256::digest(&bytes)));
 
-    // --best: the run's best, labelled with how many checkpoints it was chosen from
-    let groups = checkpoint_groups(std::slice::from_ref(&s0), true).unwrap();
+    // --best: the run's best by validation, labelled best-val
+    let groups = checkpoint_groups(std::slice::from_ref(&s0), CheckpointChoice::BestVal).unwrap();
     let c = checkpoint(&groups[0].1);
     assert_eq!(
         (c.dir.as_path(), c.label.as_str()),
-        (best0.as_path(), "best-of-2")
+        (best0.as_path(), "best-val")
     );
+
+    // --every-checkpoint: a group per kept step, oldest first, named run@step, with its step
+    let groups = checkpoint_groups(&[s0.clone(), s1.clone()], CheckpointChoice::Every).unwrap();
+    let names: Vec<&str> = groups.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "s0@step-000010",
+            "s0@step-000020",
+            "s1@step-000010",
+            "s1@step-000020"
+        ]
+    );
+    let c = checkpoint(&groups[1].1);
+    assert_eq!((c.dir.as_path(), c.step), (last0.as_path(), Some(20)));
+    let lone = tmp.path().join("lone");
+    fake_checkpoint(&lone, &cfg);
+    let e = checkpoint_groups(&[lone], CheckpointChoice::Every).unwrap_err();
+    assert!(e.to_string().contains("not a run directory"), "{e}");
 
     // the same directory name twice: the groups are named by their whole paths
     let (a, b) = (tmp.path().join("a/ckpt"), tmp.path().join("b/ckpt"));
     fake_checkpoint(&a, &cfg);
     fake_checkpoint(&b, &cfg);
-    let groups = checkpoint_groups(&[a.clone(), b.clone()], false).unwrap();
+    let groups = checkpoint_groups(&[a.clone(), b.clone()], CheckpointChoice::Final).unwrap();
     let names: Vec<String> = groups.into_iter().map(|(n, _)| n).collect();
     assert_eq!(names, [a.display().to_string(), b.display().to_string()]);
 }

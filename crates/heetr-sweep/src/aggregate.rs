@@ -35,6 +35,13 @@ pub struct Point {
     pub action_mse_std: Option<f64>,
     /// The yardstick: the same MSE for a policy that always acts 0, mean over seeds.
     pub zero_action_mse: Option<f64>,
+    /// Per finished seed whose eval scored every kept checkpoint: PLEX's best-of-N, the max
+    /// success over them (selected on the evaluation's own starts: optimistic).
+    pub best_of_n: Vec<f64>,
+    pub best_of_n_mean: Option<f64>,
+    pub best_of_n_std: Option<f64>,
+    /// N: how many checkpoints each seed's max was taken over (the least over seeds).
+    pub best_of_n_checkpoints: Option<usize>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -62,6 +69,29 @@ struct CellResult {
     label: String,
     action_mse: Option<f64>,
     zero_action_mse: Option<f64>,
+    /// PLEX's best-of-N and N, when every kept checkpoint was evaluated.
+    best: Option<(f64, usize)>,
+}
+
+/// The checkpoint groups of an eval report that scored every kept checkpoint of one run
+/// (`heetr eval --every-checkpoint`: each has a `step`), oldest first; None otherwise.
+fn step_groups(v: &serde_json::Value) -> Option<Vec<&serde_json::Value>> {
+    let g = v["groups"].as_array()?;
+    let mut g: Vec<&serde_json::Value> = g.iter().collect();
+    if g.len() < 2 || !g.iter().all(|x| x["step"].is_u64()) {
+        return None;
+    }
+    g.sort_by_key(|x| x["step"].as_u64());
+    Some(g)
+}
+
+/// The group that is a cell's own number: the final checkpoint (the newest step where every
+/// kept checkpoint was evaluated), else the report's only group.
+pub(crate) fn final_group(v: &serde_json::Value) -> &serde_json::Value {
+    match step_groups(v) {
+        Some(g) => g[g.len() - 1],
+        None => &v["groups"][0],
+    }
 }
 
 /// A cell's eval report (`results.json`), None while it has none.
@@ -84,23 +114,41 @@ fn cell_rate(job: &Job) -> Result<Option<CellResult>> {
     let Some((p, v)) = read_results(job)? else {
         return Ok(None);
     };
-    let g = &v["groups"][0];
+    cell_of(&v, &p).map(Some)
+}
+
+/// What a cell's report says: its final checkpoint's numbers, and best-of-N where every kept
+/// checkpoint was evaluated.
+fn cell_of(v: &serde_json::Value, p: &Path) -> Result<CellResult> {
+    let g = final_group(v);
     let rate = g["success_rate"]
         .as_f64()
         .ok_or_else(|| SweepError::Parse {
-            path: p.clone(),
-            msg: "no groups[0].success_rate".into(),
+            path: p.to_path_buf(),
+            msg: "no success_rate in its final group".into(),
         })?;
-    let label = g["checkpoint_label"]
-        .as_str()
-        .unwrap_or("final")
-        .to_string();
-    Ok(Some(CellResult {
+    let steps = step_groups(v);
+    let label = match steps {
+        Some(_) => "final".to_string(),
+        None => g["checkpoint_label"]
+            .as_str()
+            .unwrap_or("final")
+            .to_string(),
+    };
+    let best = steps.map(|gs| {
+        let max = gs
+            .iter()
+            .filter_map(|x| x["success_rate"].as_f64())
+            .fold(f64::NEG_INFINITY, f64::max);
+        (max, gs.len())
+    });
+    Ok(CellResult {
         rate,
         label,
         action_mse: g["expert_state_action_mse"].as_f64(),
         zero_action_mse: g["zero_action_mse"].as_f64(),
-    }))
+        best,
+    })
 }
 
 pub fn mean_std(x: &[f64]) -> (f64, f64) {
@@ -135,6 +183,10 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                     action_mse_mean: None,
                     action_mse_std: None,
                     zero_action_mse: None,
+                    best_of_n: vec![],
+                    best_of_n_mean: None,
+                    best_of_n_std: None,
+                    best_of_n_checkpoints: None,
                 };
                 let mut zero = Vec::new();
                 for j in jobs {
@@ -153,6 +205,11 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                                     p.rates.push(c.rate);
                                     p.action_mse.extend(c.action_mse);
                                     zero.extend(c.zero_action_mse);
+                                    if let Some((b, k)) = c.best {
+                                        p.best_of_n.push(b);
+                                        p.best_of_n_checkpoints =
+                                            Some(p.best_of_n_checkpoints.map_or(k, |n| n.min(k)));
+                                    }
                                     if !labels.contains(&c.label) {
                                         labels.push(c.label);
                                     }
@@ -175,6 +232,11 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                 }
                 if !zero.is_empty() {
                     p.zero_action_mse = Some(mean_std(&zero).0);
+                }
+                if !p.best_of_n.is_empty() {
+                    let (mean, std) = mean_std(&p.best_of_n);
+                    p.best_of_n_mean = Some(mean);
+                    p.best_of_n_std = Some(std);
                 }
                 points.push(p);
             }
@@ -282,6 +344,25 @@ pub fn markdown(fig: &Figure) -> String {
          at most {} steps each; checkpoint: {checkpoint}.\n",
         fig.eval_episodes, fig.eval_max_steps
     ));
+    if let Some(n) = fig
+        .points
+        .iter()
+        .filter_map(|p| p.best_of_n_checkpoints)
+        .min()
+    {
+        let best = |p: &Point| match (p.best_of_n_mean, p.best_of_n_std) {
+            (Some(m), Some(s)) => format!("{} +- {} ({} seeds)", pct(m), pct(s), p.best_of_n.len()),
+            _ => "-".into(),
+        };
+        md.push('\n');
+        md.push_str(&table(fig, &methods_head, best, None));
+        md.push_str(&format!(
+            "\nbest-of-{n} (PLEX's protocol): per seed the highest success rate over the {n} \
+             checkpoints each run kept, all evaluated on the same test starts, then mean +- sample \
+             std over seeds. The maximum is chosen on the starts it is reported on, so it is \
+             optimistic; the table above (final checkpoint) is ours.\n"
+        ));
+    }
     if fig.points.iter().any(|p| p.action_mse_mean.is_some()) {
         let mut head = methods_head;
         head.push("always 0".into());
@@ -312,7 +393,7 @@ pub fn markdown(fig: &Figure) -> String {
 /// Writes `<dir>/<name>.csv`, `.json`, `.md` and the figure `.png`; returns their paths.
 pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
     let mut csv = String::from(
-        "task,demos,method,label,mean,std,n,seeds,missing_seeds,action_mse_mean,action_mse_std,zero_action_mse\n",
+        "task,demos,method,label,mean,std,n,seeds,missing_seeds,action_mse_mean,action_mse_std,zero_action_mse,best_of_n_mean,best_of_n_std,best_of_n_checkpoints\n",
     );
     for p in &fig.points {
         let join = |v: &[u64]| {
@@ -322,7 +403,7 @@ pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
                 .join(" ")
         };
         csv.push_str(&format!(
-            "{},{},{},\"{}\",{},{},{},{},{},{},{},{}\n",
+            "{},{},{},\"{}\",{},{},{},{},{},{},{},{},{},{},{}\n",
             p.task,
             p.demos,
             p.method,
@@ -334,7 +415,11 @@ pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
             join(&p.missing),
             fmt(p.action_mse_mean),
             fmt(p.action_mse_std),
-            fmt(p.zero_action_mse)
+            fmt(p.zero_action_mse),
+            fmt(p.best_of_n_mean),
+            fmt(p.best_of_n_std),
+            p.best_of_n_checkpoints
+                .map_or(String::new(), |n| n.to_string())
         ));
     }
     let paths: Vec<PathBuf> = ["csv", "json", "md", "png"]
@@ -378,7 +463,60 @@ mod tests {
             action_mse_mean: None,
             action_mse_std: None,
             zero_action_mse: None,
+            best_of_n: vec![],
+            best_of_n_mean: None,
+            best_of_n_std: None,
+            best_of_n_checkpoints: None,
         }
+    }
+
+    #[test]
+    fn every_checkpoint_reports_the_final_one_and_best_of_n_beside_it() {
+        let p = Path::new("results.json");
+        // groups in any order: the final one is the newest step, best-of-N the max over all
+        let v = serde_json::json!({"groups": [
+            {"step": 2000, "success_rate": 0.4, "checkpoint_label": "step-002000",
+             "expert_state_action_mse": 0.05, "episodes": []},
+            {"step": 1500, "success_rate": 0.7, "checkpoint_label": "step-001500", "episodes": []},
+        ]});
+        let c = cell_of(&v, p).unwrap();
+        assert_eq!(
+            (c.rate, c.label.as_str(), c.best),
+            (0.4, "final", Some((0.7, 2)))
+        );
+        assert_eq!(c.action_mse, Some(0.05));
+        assert_eq!(final_group(&v)["step"], 2000);
+        // one group (final or best-val): no best-of-N
+        let v = serde_json::json!({"groups": [
+            {"success_rate": 0.5, "checkpoint_label": "best-val", "episodes": []}]});
+        let c = cell_of(&v, p).unwrap();
+        assert_eq!((c.rate, c.label.as_str(), c.best), (0.5, "best-val", None));
+        let v = serde_json::json!({"groups": [{"step": 10, "episodes": []}]});
+        assert!(cell_of(&v, p).is_err());
+
+        // the table of best-of-N appears once a point has it, named with its N
+        let mut with = point("Lift", &[0.4, 0.6], &[]);
+        with.best_of_n = vec![0.7, 0.6];
+        with.best_of_n_mean = Some(0.65);
+        with.best_of_n_std = Some(0.0707);
+        with.best_of_n_checkpoints = Some(2);
+        let fig = |points| Figure {
+            name: "f".into(),
+            tasks: vec!["Lift".into()],
+            demos: vec![75],
+            methods: vec![("bc".into(), "BC".into())],
+            eval_episodes: 10,
+            eval_max_steps: 100,
+            checkpoint: vec!["final".into()],
+            points,
+            reference: None,
+            paired: vec![],
+        };
+        let md = markdown(&fig(vec![with]));
+        assert!(md.contains("| Lift | 75 | 65.0 +- 7.1 (2 seeds) |"), "{md}");
+        assert!(md.contains("best-of-2 (PLEX's protocol)"), "{md}");
+        let md = markdown(&fig(vec![point("Lift", &[0.4], &[])]));
+        assert!(!md.contains("best-of"), "{md}");
     }
 
     #[test]

@@ -13,7 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::aggregate::read_results;
+use crate::aggregate::{final_group, read_results};
 use crate::error::{Result, SweepError};
 use crate::spec::{Job, JobKind, Spec};
 
@@ -231,9 +231,9 @@ fn episodes(job: &Job) -> Result<Option<BTreeMap<u64, bool>>> {
         path: p.clone(),
         msg: msg.into(),
     };
-    let eps = v["groups"][0]["episodes"]
+    let eps = final_group(&v)["episodes"]
         .as_array()
-        .ok_or_else(|| parse("no groups[0].episodes"))?;
+        .ok_or_else(|| parse("no episodes in its final group"))?;
     eps.iter()
         .map(
             |e| match (e["variation"].as_u64(), e["success"].as_bool()) {

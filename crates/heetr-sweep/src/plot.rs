@@ -285,6 +285,10 @@ mod tests {
             action_mse_mean: Some(0.1 + mean / 10.0),
             action_mse_std: Some(0.01),
             zero_action_mse: Some(0.6),
+            best_of_n: vec![],
+            best_of_n_mean: None,
+            best_of_n_std: None,
+            best_of_n_checkpoints: None,
         }
     }
 

@@ -124,6 +124,27 @@ pub struct EvalSpec {
     pub max_steps: u32,
     #[serde(default)]
     pub args: Vec<String>,
+    /// `final` (default: the number a run ends with) or `every`: every checkpoint each run kept
+    /// is evaluated too, and the aggregate adds PLEX's best-of-N beside the final one.
+    #[serde(default)]
+    pub checkpoints: CheckpointsSpec,
+    /// Share the expert's rollouts from the eval starts between cells (`heetr eval
+    /// --expert-cache OUT/expert-cache`); the results are the same without it, only slower.
+    #[serde(default = "yes")]
+    pub expert_cache: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// Which checkpoints of a cell's run its eval scores.
+#[derive(Debug, Clone, Copy, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum CheckpointsSpec {
+    #[default]
+    Final,
+    Every,
 }
 
 /// Published success rates to print beside ours (a column of the aggregate's markdown table).
@@ -387,6 +408,13 @@ impl Spec {
                             "--out".into(),
                             path_str(&dir.join("eval")),
                         ];
+                        if self.eval.checkpoints == CheckpointsSpec::Every {
+                            eval.push("--every-checkpoint".into());
+                        }
+                        if self.eval.expert_cache {
+                            eval.push("--expert-cache".into());
+                            eval.push(path_str(&out.join("expert-cache")));
+                        }
                         for a in &self.eval.args {
                             eval.push(vars.fill(a)?);
                         }
