@@ -1,11 +1,11 @@
 //! Running one job (the same code under every launcher), its markers, and the local launcher.
 
-use std::collections::VecDeque;
+use std::collections::HashSet;
 use std::fs::OpenOptions;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::Mutex;
+use std::sync::{Condvar, Mutex};
 
 use serde::{Deserialize, Serialize};
 
@@ -241,8 +241,10 @@ pub struct LocalOutcome {
     pub failed: Vec<(String, FailInfo)>,
 }
 
-/// Runs the selected jobs on this machine, `k` at a time: the pretrainings first, then the cells
-/// (a cell whose pretraining failed fails at once, naming it). `report` gets one line per event.
+/// Runs the selected jobs on this machine, `k` at a time: the pretrainings first, then the cells,
+/// each as soon as its own pretraining is done (not after all of them: a slot left idle while the
+/// slowest pretraining runs is time lost). A cell whose pretraining failed fails at once, naming
+/// it. `report` gets one line per event.
 pub fn run_local(
     jobs: &[Job],
     selected: &[usize],
@@ -251,68 +253,107 @@ pub fn run_local(
     report: &(dyn Fn(&str) + Sync),
 ) -> Result<LocalOutcome> {
     let outcome = Mutex::new(LocalOutcome::default());
-    let first_err: Mutex<Option<SweepError>> = Mutex::new(None);
-    for stage in [true, false] {
-        let queue: Mutex<VecDeque<usize>> = Mutex::new(
-            selected
-                .iter()
-                .copied()
-                .filter(|&i| jobs[i].is_pretrain() == stage)
-                .collect(),
-        );
-        std::thread::scope(|s| {
-            for _ in 0..k.max(1) {
-                s.spawn(|| loop {
-                    let Some(i) = queue.lock().unwrap().pop_front() else {
-                        break;
-                    };
-                    let job = &jobs[i];
-                    if job.results().is_file() {
-                        outcome.lock().unwrap().skipped.push(job.id.clone());
-                        continue;
-                    }
-                    report(&format!(
-                        "start  {} at {} (load {}; log {})",
-                        job.id,
-                        clock(),
-                        load_average(),
-                        job.log.display()
-                    ));
-                    let t0 = std::time::Instant::now();
-                    match run_job(jobs, i, heetr) {
-                        Ok(Outcome::Skipped) => {
-                            outcome.lock().unwrap().skipped.push(job.id.clone())
-                        }
-                        Ok(Outcome::Succeeded) => {
-                            report(&format!(
-                                "done   {} in {:.1} s (load {})",
-                                job.id,
-                                t0.elapsed().as_secs_f64(),
-                                load_average()
-                            ));
-                            outcome.lock().unwrap().succeeded.push(job.id.clone())
-                        }
-                        Ok(Outcome::Failed(f)) => {
-                            report(&format!(
-                                "FAILED {}: {} (log {})",
-                                job.id,
-                                f.reason,
-                                f.log.display()
-                            ));
-                            outcome.lock().unwrap().failed.push((job.id.clone(), f))
-                        }
-                        Err(e) => {
-                            first_err.lock().unwrap().get_or_insert(e);
-                        }
-                    }
-                });
+    let mut order: Vec<usize> = selected.to_vec();
+    order.sort_by_key(|&i| !jobs[i].is_pretrain()); // stable: pretrainings first, spec order kept
+    let res = schedule(
+        &order,
+        k,
+        |i| jobs[i].init(),
+        |i| {
+            let job = &jobs[i];
+            if job.results().is_file() {
+                outcome.lock().unwrap().skipped.push(job.id.clone());
+                return Ok(());
             }
-        });
-        if let Some(e) = first_err.lock().unwrap().take() {
-            return Err(e);
-        }
+            report(&format!(
+                "start  {} at {} (load {}; log {})",
+                job.id,
+                clock(),
+                load_average(),
+                job.log.display()
+            ));
+            let t0 = std::time::Instant::now();
+            let done = run_job(jobs, i, heetr)?;
+            let mut o = outcome.lock().unwrap();
+            match done {
+                Outcome::Skipped => o.skipped.push(job.id.clone()),
+                Outcome::Succeeded => {
+                    report(&format!(
+                        "done   {} in {:.1} s (load {})",
+                        job.id,
+                        t0.elapsed().as_secs_f64(),
+                        load_average()
+                    ));
+                    o.succeeded.push(job.id.clone())
+                }
+                Outcome::Failed(f) => {
+                    report(&format!(
+                        "FAILED {}: {} (log {})",
+                        job.id,
+                        f.reason,
+                        f.log.display()
+                    ));
+                    o.failed.push((job.id.clone(), f))
+                }
+            }
+            Ok(())
+        },
+    );
+    res.map(|()| outcome.into_inner().unwrap())
+}
+
+/// Runs `order` on `k` threads: each takes the first job not waiting on its `dep`, a job
+/// (a pretraining) that is itself in `order` and has not finished yet. A dependency outside
+/// `order` does not hold a job back (the job itself says whether it can run). The first `Err`
+/// stops new jobs from starting and is returned once the running ones end.
+fn schedule<D, R>(order: &[usize], k: usize, dep: D, run: R) -> Result<()>
+where
+    D: Fn(usize) -> Option<usize> + Sync,
+    R: Fn(usize) -> Result<()> + Sync,
+{
+    struct State {
+        pending: Vec<usize>,
+        unfinished: HashSet<usize>,
+        err: Option<SweepError>,
     }
-    Ok(outcome.into_inner().unwrap())
+    let state = Mutex::new(State {
+        pending: order.to_vec(),
+        unfinished: order.iter().copied().collect(),
+        err: None,
+    });
+    let wake = Condvar::new();
+    std::thread::scope(|s| {
+        for _ in 0..k.max(1) {
+            s.spawn(|| loop {
+                let i = {
+                    let mut st = state.lock().unwrap();
+                    loop {
+                        if st.err.is_some() || st.pending.is_empty() {
+                            return;
+                        }
+                        let ready = st.pending.iter().position(|&j| {
+                            dep(j).is_none_or(|d| d == j || !st.unfinished.contains(&d))
+                        });
+                        match ready {
+                            Some(p) => break st.pending.remove(p),
+                            None => st = wake.wait(st).unwrap(),
+                        }
+                    }
+                };
+                let r = run(i);
+                let mut st = state.lock().unwrap();
+                st.unfinished.remove(&i);
+                if let Err(e) = r {
+                    st.err.get_or_insert(e);
+                }
+                wake.notify_all();
+            });
+        }
+    });
+    match state.into_inner().unwrap().err {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }
 
 /// The 1, 5 and 15 minute load averages, so a log shows whether the machine was idle.
@@ -329,4 +370,74 @@ fn clock() -> String {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
     format!("{t:.0}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    /// Runs `order` under `schedule` with jobs that sleep `ms[i]` milliseconds;
+    /// returns the events, "start i" and "end i", in the order they happened.
+    fn trace(order: &[usize], k: usize, deps: &[Option<usize>], ms: &[u64]) -> Vec<String> {
+        let log = Mutex::new(Vec::new());
+        schedule(
+            order,
+            k,
+            |i| deps[i],
+            |i| {
+                log.lock().unwrap().push(format!("start {i}"));
+                std::thread::sleep(Duration::from_millis(ms[i]));
+                log.lock().unwrap().push(format!("end {i}"));
+                Ok(())
+            },
+        )
+        .unwrap();
+        log.into_inner().unwrap()
+    }
+
+    fn at(log: &[String], e: &str) -> usize {
+        log.iter()
+            .position(|x| x == e)
+            .unwrap_or_else(|| panic!("{e} not in {log:?}"))
+    }
+
+    #[test]
+    fn a_cell_starts_when_its_own_pretraining_is_done_not_after_all_of_them() {
+        // 0: slow pretraining, 1: fast pretraining, 2: cell of 0, 3: cell of 1
+        let deps = [None, None, Some(0), Some(1)];
+        let log = trace(&[0, 1, 2, 3], 2, &deps, &[400, 20, 10, 10]);
+        assert!(at(&log, "start 3") < at(&log, "end 0"), "{log:?}");
+        for (cell, pre) in [(2, 0), (3, 1)] {
+            assert!(at(&log, &format!("end {pre}")) < at(&log, &format!("start {cell}")));
+        }
+        assert_eq!(log.len(), 8);
+    }
+
+    #[test]
+    fn a_dependency_outside_the_selection_holds_nothing_back() {
+        let deps = [None, Some(7)];
+        let log = trace(&[1, 0], 1, &deps, &[1, 1]);
+        assert_eq!(log, ["start 1", "end 1", "start 0", "end 0"]);
+    }
+
+    #[test]
+    fn the_first_error_stops_new_jobs_and_is_returned() {
+        let ran = Mutex::new(Vec::new());
+        let r = schedule(
+            &[0, 1, 2],
+            1,
+            |_| None,
+            |i| {
+                ran.lock().unwrap().push(i);
+                if i == 1 {
+                    Err(SweepError::Spec("boom".into()))
+                } else {
+                    Ok(())
+                }
+            },
+        );
+        assert!(matches!(r, Err(SweepError::Spec(m)) if m == "boom"));
+        assert_eq!(ran.into_inner().unwrap(), [0, 1]);
+    }
 }

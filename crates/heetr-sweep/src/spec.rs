@@ -557,7 +557,16 @@ args = ["--seed", "{seed}"]
         );
         assert!(a.contains("datasets.0.filter.shortest=10 --set train.seed=1"));
         let e = ft.steps[1].join(" ");
-        assert!(e.ends_with("--out sweep/cells/heetr.box-close-v3.d10.s1/eval --seed 1"));
+        assert!(
+            e.ends_with(
+                "--out sweep/cells/heetr.box-close-v3.d10.s1/eval --expert-cache sweep/expert-cache --seed 1"
+            ),
+            "{e}"
+        );
+        assert!(
+            !e.contains("--every-checkpoint"),
+            "final is the default: {e}"
+        );
         for (i, j) in jobs.iter().enumerate() {
             assert_eq!(j.index, i);
         }

@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! <out>/config.toml                      the config as resolved (every default, the model, init)
-//! <out>/run.json                         {"kind": "pretrain" | "finetune", "init": InitRecord}
+//! <out>/run.json                         {"kind": "pretrain" | "finetune", "init": InitRecord,
+//!                                        "machine": `machine()`}
 //! <out>/data.json                        the episodes used, per dataset and task (`data::DataReport`)
 //! <out>/metrics.jsonl                    one JSON object per line (see `metrics`)
 //! <out>/checkpoints/step-000250/         model.safetensors + config.json (heetr-core's format,
@@ -33,6 +34,45 @@ pub const METRICS: &str = "metrics.jsonl";
 pub const PLOT: &str = "loss.png";
 /// Trainer state inside a checkpoint.
 pub const STATE: &str = "state.json";
+
+/// What a run's floats depend on besides its seed and config: the CPU (the matmul library picks
+/// its kernel by SIMD feature and its blocking by cache size, so two machines round differently
+/// and, over hundreds of steps, train different weights from the same seed) and the threads.
+/// Same machine, same record: the same bits.
+pub fn machine() -> serde_json::Value {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    };
+    #[allow(unused_mut)]
+    let mut simd: Vec<&str> = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    for (name, has) in [
+        ("avx2", std::arch::is_x86_feature_detected!("avx2")),
+        ("fma", std::arch::is_x86_feature_detected!("fma")),
+        ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
+    ] {
+        if has {
+            simd.push(name);
+        }
+    }
+    let threads = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    serde_json::json!({
+        "cpu": field("model name"),
+        "cache": field("cache size"),
+        "arch": std::env::consts::ARCH,
+        "simd": simd,
+        "threads": threads,
+        "heetr": env!("CARGO_PKG_VERSION"),
+    })
+}
 
 /// What a checkpoint knows besides the weights.
 #[derive(Debug, Clone, Serialize, Deserialize)]

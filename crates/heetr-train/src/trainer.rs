@@ -274,6 +274,7 @@ impl Run {
                 json!({
                     "kind": req.mode.name(),
                     "init": cfg.init.as_deref().map(run_dir::InitRecord::of),
+                    "machine": run_dir::machine(),
                 })
                 .to_string()
                 .as_bytes(),
