@@ -47,7 +47,8 @@ pub fn run(cmd: ExportCmd) -> Result<()> {
                 robot_type: a.robot_type,
                 python: a.python,
             };
-            let s = heetr_collect::export_lerobot(&spec, &Bar::new("episodes"))?;
+            let bar = Bar::new("episodes").stop_on_signals();
+            let s = heetr_collect::export_lerobot(&spec, &bar).map_err(|e| bar.report(e))?;
             println!(
                 "{}: LeRobot v3.0 dataset, {} episodes, {} frames at {} fps, {} tasks, {:.1} MB in {:.1} s",
                 s.out.display(),

@@ -50,7 +50,8 @@ impl Bar {
             n => format!("signal {n}"),
         };
         let msg = match err {
-            e @ heetr_collect::CollectError::Stopped { .. } => format!("stopped by {name}: {e}"),
+            e @ (heetr_collect::CollectError::Stopped { .. }
+            | heetr_collect::CollectError::ExportStopped { .. }) => format!("stopped by {name}: {e}"),
             e => format!(
                 "stopped by {name} ({:#}); the episodes on disk are whole, rerun the same command to resume",
                 anyhow::Error::from(e)

@@ -233,3 +233,131 @@ fn export_errors_are_one_line_and_leave_nothing() {
     fails(&o, &["no such dataset directory"]);
     assert!(!out.exists());
 }
+
+/// `heetr export lerobot` of `dir` into `out` in a process group of its own, so that a signal
+/// can reach it and its Python writer together, as Ctrl-C in a terminal does.
+fn spawn_export(dir: &Path, out: &Path) -> std::process::Child {
+    use std::os::unix::process::CommandExt;
+    common::heetr_cmd()
+        .args(["export", "lerobot", dir.to_str().unwrap(), "--out"])
+        .arg(out)
+        .process_group(0)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn heetr export")
+}
+
+/// Waits (up to 120 s) until the export's hidden build directory holds a file: it is writing.
+fn wait_for_writing(child: &mut std::process::Child, partial: &Path) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !partial.join("meta/info.json").exists() && !partial.join("videos").exists() {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the export ended ({status}) before it started writing");
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "{} not written within 120 s",
+            partial.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
+
+fn kill(sig: &str, target: &str) {
+    let st = Command::new("kill")
+        .args([sig, "--", target])
+        .status()
+        .unwrap();
+    assert!(st.success(), "kill {sig} {target}");
+}
+
+#[test]
+fn sigint_and_sigterm_stop_an_export_and_leave_nothing_and_a_rerun_starts_fresh() {
+    if venv_python_with("av").is_none() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    // 60 episodes of 96x96 frames, AV1 (the default codec): seconds to export, so it is caught
+    // part way
+    let ds_dir = tmp.path().join("ds");
+    heetr_train::synthetic::write_dataset(
+        &ds_dir,
+        &heetr_train::synthetic::SyntheticSpec {
+            episodes: 60,
+            min_steps: 60,
+            max_steps: 80,
+            image: 96,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let out = tmp.path().join("exports/ds-lerobot");
+    let partial = tmp.path().join("exports/.ds-lerobot.partial");
+
+    // Ctrl-C: SIGINT to the whole group, the Python writer included
+    let mut run = spawn_export(&ds_dir, &out);
+    wait_for_writing(&mut run, &partial);
+    kill("-INT", &format!("-{}", run.id()));
+    let o = run.wait_with_output().unwrap();
+    let err = common::stderr(&o);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    let line = err
+        .lines()
+        .find(|l| l.contains("stopped by SIGINT: export abandoned after "))
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!(
+        line.contains(" of 60 episodes; nothing was written to ")
+            && line.contains(&format!(
+                "(the build directory {} was removed); rerun the same command to export from the start",
+                partial.display()
+            )),
+        "{line}"
+    );
+    assert!(!line.contains("after 60 of"), "{line}");
+    assert!(!out.exists() && !partial.exists(), "{err}");
+
+    // SIGTERM to heetr alone (the writer gets EOF): 143, nothing left either
+    let mut run = spawn_export(&ds_dir, &out);
+    wait_for_writing(&mut run, &partial);
+    kill("-TERM", &run.id().to_string());
+    let o = run.wait_with_output().unwrap();
+    let err = common::stderr(&o);
+    assert_eq!(o.status.code(), Some(143), "{err}");
+    assert!(
+        err.contains("stopped by SIGTERM: export abandoned after "),
+        "{err}"
+    );
+    assert!(!out.exists() && !partial.exists(), "{err}");
+
+    // what a kill -9 leaves (a build directory): the rerun removes it, says so, exports whole
+    std::fs::create_dir_all(partial.join("data")).unwrap();
+    std::fs::write(
+        partial.join("data/stale.parquet"),
+        b"left by a killed export",
+    )
+    .unwrap();
+    let o = heetr(&[
+        "export",
+        "lerobot",
+        ds_dir.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--codec",
+        "h264",
+    ]);
+    let stdout = ok(&o);
+    assert!(
+        common::stderr(&o).contains(&format!(
+            "removing {} left by an interrupted export; exporting from the start",
+            partial.display()
+        )),
+        "{}",
+        common::stderr(&o)
+    );
+    assert!(
+        stdout.contains("LeRobot v3.0 dataset, 60 episodes"),
+        "{stdout}"
+    );
+    assert!(!out.join("data/stale.parquet").exists() && !partial.exists());
+}

@@ -105,6 +105,17 @@ pub enum CollectError {
         dirs: String,
     },
 
+    /// [`crate::Progress::should_stop`] said yes during `heetr export lerobot`: the writer was
+    /// stopped, its hidden build directory removed, and `out` not created. A LeRobot dataset is
+    /// written whole or not at all, so a rerun exports from the start.
+    #[error("export abandoned after {exported} of {total} episodes; nothing was written to {} (the build directory {} was removed); rerun the same command to export from the start", .out.display(), .partial.display())]
+    ExportStopped {
+        exported: usize,
+        total: usize,
+        out: PathBuf,
+        partial: PathBuf,
+    },
+
     #[error("reader out of order: got demo #{got_demo} step {got_step}, expected #{want_demo} step {want_step}")]
     OutOfOrder {
         got_demo: usize,

@@ -188,10 +188,10 @@ pub fn export_lerobot(spec: &LerobotExportSpec, progress: &dyn Progress) -> Resu
 
     let partial = partial_dir(&spec.out);
     if partial.exists() {
-        tracing::info!(
-            "removing {} left by an interrupted export",
+        progress.warning(&format!(
+            "removing {} left by an interrupted export; exporting from the start",
             partial.display()
-        );
+        ));
         std::fs::remove_dir_all(&partial)
             .map_err(io(format!("cannot remove {}", partial.display())))?;
     }
@@ -200,11 +200,26 @@ pub fn export_lerobot(spec: &LerobotExportSpec, progress: &dyn Progress) -> Resu
             .map_err(io(format!("cannot create {} (--out)", parent.display())))?;
     }
     let started = Instant::now();
-    let result = write(spec, &ds, &layout, &partial, progress);
+    let mut exported = 0;
+    let stopped = |exported| export_stopped(spec, &partial, exported, entries.len());
+    // A stop asked for while the writer finishes (or that killed it: Ctrl-C reaches the Python
+    // writer too) abandons the export all the same: the dataset is renamed into place whole or
+    // not at all.
+    let result = write(spec, &ds, &layout, &partial, progress, &mut exported).and_then(|x| {
+        if progress.should_stop() {
+            Err(stopped(exported))
+        } else {
+            Ok(x)
+        }
+    });
     let (finished, versions) = match result {
         Ok(x) => x,
         Err(e) => {
+            // the writer has exited (dropped in `write`), so nothing writes here any more
             let _ = std::fs::remove_dir_all(&partial);
+            if progress.should_stop() {
+                return Err(stopped(exported));
+            }
             return Err(e);
         }
     };
@@ -264,6 +279,7 @@ fn write(
     layout: &Layout,
     root: &Path,
     progress: &dyn Progress,
+    exported: &mut usize,
 ) -> Result<(heetr_env::lerobot_export::Finished, Vec<(String, String)>)> {
     let python = heetr_env::python::discover(spec.python.as_deref())?;
     let what = format!("exporting {}", spec.dataset.display());
@@ -288,7 +304,12 @@ fn write(
     let sd = layout.state.as_ref().map_or(0, Vec::len);
     let ad = layout.action.as_ref().map_or(0, Vec::len);
     progress.start(ds.episodes().len() as u64);
+    // asked before every episode and every chunk of frames
+    let stop = |exported| export_stopped(spec, root, exported, ds.episodes().len());
     for (i, e) in ds.episodes().iter().enumerate() {
+        if progress.should_stop() {
+            return Err(stop(*exported));
+        }
         let path = ds.dir().join(&e.file);
         let data = EpisodeReader::open(&path)
             .and_then(|r| r.decode())
@@ -300,19 +321,23 @@ fn write(
         w.episode(i, &e.meta.info.task, n)?;
         let mut start = 0;
         while start < n {
-            let stop = (start + per_chunk).min(n);
+            if progress.should_stop() {
+                return Err(stop(*exported));
+            }
+            let end = (start + per_chunk).min(n);
             let images: Vec<&[u8]> = data
                 .frames
                 .iter()
                 .zip(&frame_bytes)
-                .map(|(f, &b)| &f[start * b..stop * b])
+                .map(|(f, &b)| &f[start * b..end * b])
                 .collect();
-            let state = data.proprio.as_ref().map(|p| &p[start * sd..stop * sd]);
-            let action = data.action.as_ref().map(|a| &a[start * ad..stop * ad]);
-            w.frames(stop - start, &layout.cameras, &images, state, action)?;
-            start = stop;
+            let state = data.proprio.as_ref().map(|p| &p[start * sd..end * sd]);
+            let action = data.action.as_ref().map(|a| &a[start * ad..end * ad]);
+            w.frames(end - start, &layout.cameras, &images, state, action)?;
+            start = end;
         }
         w.end_episode()?;
+        *exported += 1;
         progress.advance(1);
     }
     progress.status("writing parquet and metadata");
@@ -321,6 +346,21 @@ fn write(
     let _ = w.close();
     progress.finish();
     Ok((finished, versions))
+}
+
+/// The export stopped by the user after `exported` of `total` episodes, built in `partial`.
+fn export_stopped(
+    spec: &LerobotExportSpec,
+    partial: &Path,
+    exported: usize,
+    total: usize,
+) -> CollectError {
+    CollectError::ExportStopped {
+        exported,
+        total,
+        out: spec.out.clone(),
+        partial: partial.to_path_buf(),
+    }
 }
 
 fn dir_bytes(dir: &Path) -> u64 {
