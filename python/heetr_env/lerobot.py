@@ -14,6 +14,11 @@ v3.0 (many episodes per file, located through meta/episodes/*.parquet) with pyar
             [n, D] when mapped
   close  {}
 
+Cameras are the `dtype: video` features (frames in the video files) and the `dtype: image` ones
+(each frame an encoded image inside the parquet rows, as LeRobot's writer embeds them: a struct
+{bytes, path} holding PNG bytes; JPEG and the other formats Pillow reads work too; a row with no
+bytes is read from `path`, relative to the dataset root).
+
 Layouts (LeRobot's src/lerobot/datasets/utils.py, lerobot 0.3.3 and 0.4.4): meta/info.json holds
 `codebase_version`, `fps`, `features` ({key: {dtype, shape, names}}), `data_path` and
 `video_path` templates. v2.x: meta/episodes.jsonl ({episode_index, tasks, length}),
@@ -41,6 +46,7 @@ from . import decode
 from .suites import EnvError
 
 PYARROW_PIN = "pyarrow==25.0.1"
+PILLOW_PIN = "pillow==13.0.0"
 CAMERA_PREFIX = "observation.images."
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"
@@ -62,6 +68,18 @@ def _pa():
             f"`{sys.executable} -m pip install {PYARROW_PIN}` (the pin in python/requirements.txt)",
         ) from exc
     return pyarrow, pc, pq
+
+
+def _pil():
+    try:
+        from PIL import Image
+    except ImportError as exc:
+        raise EnvError(
+            "import_error",
+            f"Pillow is not installed in {sys.executable} ({exc}); dtype image features need it: "
+            f"`{sys.executable} -m pip install {PILLOW_PIN}` (the pin in python/requirements.txt)",
+        ) from exc
+    return Image
 
 
 def camera_name(key: str) -> str:
@@ -98,6 +116,16 @@ class Dataset:
         self.cur = None
 
     # ---- helpers -------------------------------------------------------------------------
+    def _pil_version(self) -> dict:
+        if not any(c["kind"] == "image" for c in self.cameras):
+            return {}
+        import PIL
+
+        return {"pillow": PIL.__version__}
+
+    def _video_cameras(self) -> list[dict]:
+        return [c for c in self.cameras if c["kind"] == "video"]
+
     def _p(self, rel: str) -> str:
         return os.path.join(self.root, rel)
 
@@ -148,8 +176,7 @@ class Dataset:
             raise EnvError("bad_field", f"{info_path}: fps is {info.get('fps')!r}; a LeRobot dataset states a positive fps")
         feats = info.get("features") or {}
         warnings = []
-        video_keys = [k for k, f in feats.items() if f.get("dtype") == "video"]
-        image_keys = [k for k, f in feats.items() if f.get("dtype") == "image"]
+        camera_keys = [k for k, f in feats.items() if f.get("dtype") in ("video", "image")]
 
         def unknown(flag, key, kinds):
             have = [k for k, f in feats.items() if f.get("dtype") in kinds] if kinds else list(feats)
@@ -160,13 +187,13 @@ class Dataset:
             )
 
         if cameras is None:
-            keys = video_keys
+            keys = camera_keys
         else:
             keys = []
             for c in cameras:
                 k = c if c in feats else CAMERA_PREFIX + c
-                if k not in video_keys:
-                    raise unknown("--cameras", c, ("video",))
+                if k not in camera_keys:
+                    raise unknown("--cameras", c, ("video", "image"))
                 keys.append(k)
         self.cameras = []
         for k in keys:
@@ -176,8 +203,10 @@ class Dataset:
             self.cameras.append({
                 "key": k, "name": name, "height": int(height), "width": int(width),
                 "src_height": int(shape[0]), "src_width": int(shape[1]),
-                "codec": vinfo.get("video.codec"),
+                "codec": vinfo.get("video.codec"), "kind": feats[k]["dtype"],
             })
+        if any(c["kind"] == "image" for c in self.cameras):
+            _pil()
         if len({c["name"] for c in self.cameras}) != len(self.cameras):
             raise EnvError("bad_field", f"{info_path}: camera names collide after sanitising: {[c['key'] for c in self.cameras]}")
 
@@ -206,13 +235,18 @@ class Dataset:
         for ep in episodes:
             if not os.path.exists(self._p(ep["data_file"])):
                 raise self._missing(ep["data_file"], f"episode {ep['index']}'s frames")
-            for c in self.cameras:
+            for c in self._video_cameras():
                 v = ep["videos"][c["key"]]
                 if not os.path.exists(self._p(v["file"])):
                     raise self._missing(v["file"], f"episode {ep['index']}'s {c['key']} video")
         self.episodes = {ep["index"]: ep for ep in episodes}
 
-        mapped = [f"{c['key']} (video, {c['src_height']}x{c['src_width']}) -> /camera/{c['name']}/image ({height}x{width}, resized to cover, centre-cropped)" for c in self.cameras]
+        what = {"video": "video", "image": "image: encoded frames in the parquet rows"}
+        mapped = [
+            f"{c['key']} ({what[c['kind']]}, {c['src_height']}x{c['src_width']}) -> /camera/{c['name']}/image "
+            f"({height}x{width}, resized to cover, centre-cropped)"
+            for c in self.cameras
+        ]
         if self.state:
             mapped.append(f"{self.state['key']} ({self.state['dim']}) -> /proprio, names {' '.join(self.state['names'])}")
         if self.action:
@@ -229,16 +263,12 @@ class Dataset:
                 continue
             if k in INDEX_KEYS:
                 dropped.append(f"{k} (LeRobot's bookkeeping: implied by the step order)")
-            elif f.get("dtype") == "video":
-                dropped.append(f"{k} (video not selected by --cameras)")
-            elif f.get("dtype") == "image":
-                dropped.append(f"{k} (image stored inside the parquet rows: not read; LeRobot datasets with video use dtype video)")
+            elif f.get("dtype") in ("video", "image"):
+                dropped.append(f"{k} ({f.get('dtype')} not selected by --cameras)")
             elif k.startswith("next.") or k.endswith(("reward", "done", "success")):
                 dropped.append(f"{k} (rewards and done flags: HEETR episodes keep none)")
             else:
                 dropped.append(f"{k} ({f.get('dtype')} {f.get('shape')}: not a camera, proprio or action; pass --state {k} to use it as proprio)")
-        if image_keys and not self.cameras:
-            warnings.append(f"{root}: no video features; image features ({', '.join(image_keys)}) are not read, so the episodes have no video")
         return {
             "root": os.path.abspath(root),
             "version": version,
@@ -255,7 +285,7 @@ class Dataset:
             "mapped": mapped,
             "dropped": dropped,
             "warnings": warnings,
-            "versions": {**decode.versions(), "pyarrow": pa.__version__, "numpy": np.__version__},
+            "versions": {**decode.versions(), "pyarrow": pa.__version__, "numpy": np.__version__, **self._pil_version()},
         }
 
     def _tasks(self, version) -> dict[int, str]:
@@ -291,7 +321,10 @@ class Dataset:
                 row = json.loads(line)
                 i = int(row["episode_index"])
                 fmt = {"episode_chunk": i // chunks, "episode_index": i}
-                vids = {c["key"]: {"file": info["video_path"].format(video_key=c["key"], **fmt), "from": 0.0} for c in self.cameras}
+                vids = {
+                    c["key"]: {"file": info["video_path"].format(video_key=c["key"], **fmt), "from": 0.0}
+                    for c in self._video_cameras()
+                }
                 ts = [str(t) for t in row.get("tasks") or []]
                 eps.append({"index": i, "length": int(row["length"]), "tasks": ts,
                             "data_file": info["data_path"].format(**fmt), "videos": vids})
@@ -303,7 +336,7 @@ class Dataset:
                 t = self._read_parquet(os.path.relpath(f, self.root))
                 cols = set(t.column_names)
                 need = {"episode_index", "length", "data/chunk_index", "data/file_index"}
-                for c in self.cameras:
+                for c in self._video_cameras():
                     need |= {f"videos/{c['key']}/{x}" for x in ("chunk_index", "file_index", "from_timestamp")}
                 if need - cols:
                     raise EnvError("bad_layout", f"{f}: no column(s) {sorted(need - cols)}; not LeRobot v3.0's episode metadata")
@@ -312,7 +345,7 @@ class Dataset:
                     i = int(row["episode_index"])
                     data = info["data_path"].format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])
                     vids = {}
-                    for c in self.cameras:
+                    for c in self._video_cameras():
                         k = c["key"]
                         vids[k] = {
                             "file": info["video_path"].format(
@@ -369,6 +402,17 @@ class Dataset:
                 t, j = (int(x) for x in bad[0])
                 raise EnvError("bad_field", f"{where}: column {spec['key']!r} has {len(bad)} non-finite value(s), the first at frame {t} dimension {j}")
             out[name] = arr
+        for c in self.cameras:
+            if c["kind"] != "image":
+                continue
+            if c["key"] not in rows.column_names:
+                raise EnvError("unknown_field", f"{where}: no column {c['key']!r} (meta/info.json lists it as an image feature); restore the file or pass --cameras without it")
+            col = rows.column(c["key"]).combine_chunks()
+            if not pa.types.is_struct(col.type) or col.type.get_field_index("bytes") < 0:
+                raise EnvError("bad_field", f"{where}: column {c['key']!r} is {col.type}; LeRobot stores dtype image features as struct<bytes, path>")
+            paths = col.field("path").to_pylist() if col.type.get_field_index("path") >= 0 else [None] * n
+            cells = list(zip(col.field("bytes").to_pylist(), paths))
+            out[f"image:{c['key']}"] = [cells[i] for i in order]
         if ep["task"] is None and "task_index" in rows.column_names:
             ti = int(rows.column("task_index")[0].as_py())
             ep["task"] = self._task_names.get(ti)
@@ -385,6 +429,10 @@ class Dataset:
         h, w = self.size
         streams = []
         for c in self.cameras:
+            if c["kind"] == "image":
+                where = f"{self._p(ep['data_file'])} episode {index} column {c['key']}"
+                streams.append((where, c, self._images(where, rows[f"image:{c['key']}"])))
+                continue
             v = ep["videos"][c["key"]]
             path = self._p(v["file"])
             times = v["from"] + rows["timestamp"]
@@ -392,6 +440,30 @@ class Dataset:
             streams.append((path, c, decode.nearest(frames, times, tol)))
         self.cur = {"ep": ep, "rows": rows, "pos": 0, "streams": streams}
         return {"episode": index, "steps": ep["length"], "task": ep["task"]}
+
+    def _images(self, where: str, cells):
+        """(step, av.VideoFrame) of a dtype image column's cells, in step order: the embedded
+        bytes, or the file `path` names when a row holds none."""
+        import io
+
+        av = decode._av()
+        image_mod = _pil()
+        for t, (data, path) in enumerate(cells):
+            if data is None:
+                full = path if path and os.path.isabs(path) else self._p(path or "")
+                if not path or not os.path.isfile(full):
+                    raise EnvError(
+                        "missing_file",
+                        f"{where} frame {t}: no image bytes in the row and no file {full!r} (its path); the dataset is "
+                        f"incomplete: download it again",
+                    )
+                data = open(full, "rb").read()
+            try:
+                with image_mod.open(io.BytesIO(data)) as im:
+                    rgb = np.asarray(im.convert("RGB"))
+            except Exception as exc:  # noqa: BLE001 - Pillow raises several types for bad data
+                raise EnvError("bad_field", f"{where} frame {t}: not a readable image ({exc}); the file is corrupt: restore it") from exc
+            yield t, av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
 
     def close_episode(self):
         if self.cur:

@@ -1,7 +1,8 @@
 """The LeRobot reader (heetr_env.lerobot) on datasets LeRobot itself wrote
 (data/fixtures/lerobot/, made by its make.py: v3.0 with lerobot 0.4.4 in AV1, H.264 and HEVC,
-v2.1 with lerobot 0.3.3): mapping, tasks, frames, state and action values, and the errors for
-incomplete datasets and mappings naming absent fields.
+v2.1 with lerobot 0.3.3; v30-image and v21-image with a `dtype: image` camera, PNG bytes in the
+parquet rows): mapping, tasks, frames, state and action values, and the errors for incomplete
+datasets and mappings naming absent fields.
 Run: .venv/bin/python -m pytest python/tests/test_lerobot.py"""
 
 import os
@@ -89,6 +90,86 @@ def test_v21_has_no_action_and_resizes():
     # 32x32 covering 24x40 is 40x40, cut to the centre 24 rows: the halves stay left and right
     lv = [(round(float(f[:, 3:17].mean())), round(float(f[:, 23:37].mean()))) for f in b["image/front"]]
     assert close(lv, 2, 11), lv
+
+
+@pytest.mark.parametrize("name,version", [("v30-image", "v3.0"), ("v21-image", "v2.1")])
+def test_image_features_are_cameras(name, version):
+    # LeRobot's writer embeds dtype image frames as PNG bytes in the parquet rows (no video file)
+    d = Dataset(fx(name))
+    o = d.open(32, 32)
+    assert o["version"] == version
+    assert [(c["name"], c["key"]) for c in o["cameras"]] == [
+        ("front", "observation.images.front"), ("wrist", "observation.images.wrist")]
+    assert o["mapped"][0].startswith("observation.images.front (image: encoded frames in the parquet rows, 32x32)")
+    assert not any("observation.images" in x for x in o["dropped"]), o["dropped"]
+    assert o["versions"]["pillow"]
+    for e, steps in [(1, 5), (0, 6)]:
+        b = read_all(d, e)
+        # PNG is lossless: the image camera's frames are make.py's exactly; the video's within 4
+        assert np.array_equal(b["image/front"], np.stack([fixture.image(e, t) for t in range(steps)]))
+        assert close(halves(b["image/wrist"]), e, steps)
+        assert np.array_equal(b["action"], np.stack([fixture.action(e, t) for t in range(steps)]).astype(np.float64))
+    # resized by the rule of the videos (cover + centre crop): 32x32 covering 24x40 is 40x40
+    b = Dataset(fx(name))
+    b.open(24, 40, cameras=["front"])
+    f = read_all(b, 0)["image/front"]
+    assert f.shape == (6, 24, 40, 3)
+    lv = [(round(float(x[:, 3:17].mean())), round(float(x[:, 23:37].mean()))) for x in f]
+    assert close(lv, 0, 6), lv
+
+
+def test_image_cells_as_jpeg_or_a_path_and_bad_bytes(tmp_path):
+    import io
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from PIL import Image
+
+    root = copy(tmp_path, "v30-image")
+    data = os.path.join(root, "data/chunk-000/file-000.parquet")
+    t = pq.read_table(data)
+    key = "observation.images.front"
+    cells = t.column(key).to_pylist()
+    # JPEG bytes (datasets converted from other formats hold them); row 2 as a file by path
+    jpeg = []
+    for i, c in enumerate(cells):
+        im = Image.open(io.BytesIO(c["bytes"]))
+        buf = io.BytesIO()
+        im.save(buf, format="JPEG", quality=95)
+        jpeg.append({"bytes": buf.getvalue(), "path": c["path"]})
+    im = Image.open(io.BytesIO(cells[2]["bytes"]))
+    im.save(os.path.join(root, "frame2.png"))
+    jpeg[2] = {"bytes": None, "path": "frame2.png"}
+
+    def write(cells):
+        col = pa.array(cells, type=t.schema.field(key).type)
+        pq.write_table(t.set_column(t.column_names.index(key), key, col), data)
+
+    write(jpeg)
+    d = Dataset(root)
+    d.open(32, 32, cameras=["front"])
+    f = read_all(d, 0)["image/front"]
+    want = np.stack([fixture.image(0, t) for t in range(6)]).astype(int)
+    assert np.abs(f.astype(int) - want).max() <= 8  # JPEG at quality 95 on flat halves
+    assert np.array_equal(f[2], fixture.image(0, 2))  # the PNG file, lossless
+    # a cell that is not an image, and one with neither bytes nor a file: the file, episode,
+    # column and frame are named
+    bad = list(jpeg)
+    bad[1] = {"bytes": b"not an image", "path": None}
+    write(bad)
+    d = Dataset(root)
+    d.open(32, 32, cameras=["front"])
+    with pytest.raises(EnvError) as e:
+        read_all(d, 0)
+    assert e.value.kind == "bad_field"
+    assert "file-000.parquet episode 0 column observation.images.front frame 1: not a readable image" in e.value.message
+    bad[1] = {"bytes": None, "path": "gone.png"}
+    write(bad)
+    d = Dataset(root)
+    d.open(32, 32, cameras=["front"])
+    with pytest.raises(EnvError) as e:
+        read_all(d, 0)
+    assert e.value.kind == "missing_file" and "frame 1: no image bytes in the row and no file" in e.value.message
 
 
 def copy(tmp_path, name="v30"):

@@ -1,5 +1,6 @@
 //! `heetr import lerobot` end to end on datasets LeRobot itself wrote (data/fixtures/lerobot/:
-//! v3.0 by lerobot 0.4.4 in AV1, H.264 and HEVC; v2.1 by lerobot 0.3.3, no actions): mapping,
+//! v3.0 by lerobot 0.4.4 in AV1, H.264 and HEVC; v2.1 by lerobot 0.3.3, no actions; v30-image and
+//! v21-image with a `dtype: image` camera, PNG bytes in the parquet rows): mapping,
 //! presence flags, values bit for bit, frames, `heetr data validate`, bad input (a missing video
 //! or parquet file, a mapping naming an absent field, a truncated video part way), resume, and
 //! a tiny pretraining run on the imports. Needs `<repo>/.venv` with pyarrow and PyAV
@@ -197,6 +198,78 @@ fn v21_without_actions_is_modally_deficient() {
         assert!((mean(f, 32, 2, 14) - levels(e, 3).0).abs() < 5.0);
         assert!((mean(f, 32, 18, 30) - levels(e, 3).1).abs() < 5.0);
     }
+}
+
+#[test]
+fn image_features_are_cameras_in_v30_and_v21() {
+    let Some(_py) = venv_python() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, version) in [("v30-image", "v3.0"), ("v21-image", "v2.1")] {
+        let out = tmp.path().join(name);
+        let so = ok(&import(&fixture(name), &out, &[]));
+        assert!(
+            so.contains("2 episodes (0 of 2 episodes already there, 2 imported now)"),
+            "{so}"
+        );
+        assert!(
+            so.contains("mapped: observation.images.front (image: encoded frames in the parquet rows, 32x32) -> /camera/front/image (84x84"),
+            "{so}"
+        );
+        assert!(
+            so.contains("mapped: observation.images.wrist (video, 32x32) -> /camera/wrist/image"),
+            "{so}"
+        );
+        assert!(!so.contains("not read"), "{so}");
+        ok(&heetr(&["data", "validate", out.to_str().unwrap()]));
+        for (e, path) in episodes(&out).iter().enumerate() {
+            let r = EpisodeReader::open(path).unwrap();
+            let d = r.decode().unwrap();
+            let i = &d.meta.info;
+            assert!(d.meta.has.video && d.meta.has.action, "{:?}", d.meta.has);
+            assert_eq!(i.extra["lerobot_version"], version);
+            assert_eq!(
+                i.extra["cameras"],
+                "front=observation.images.front wrist=observation.images.wrist"
+            );
+            assert!(i.versions.contains_key("pillow"), "{:?}", i.versions);
+            let cams: Vec<(&str, CameraRole)> = i
+                .cameras
+                .iter()
+                .map(|c| (c.name.as_str(), c.role))
+                .collect();
+            assert_eq!(
+                cams,
+                [("front", CameraRole::Primary), ("wrist", CameraRole::Wrist)]
+            );
+            assert_eq!(d.num_steps(), [6, 5][e]);
+            for t in 0..d.num_steps() {
+                let (wl, wr) = levels(e, t);
+                // the PNG frames are lossless: flat halves stay flat through the resize
+                let f = d.frame(0, t);
+                let (l, rr) = (mean(f, 84, 5, 37), mean(f, 84, 47, 79));
+                assert!(
+                    (l - wl).abs() < 0.5 && (rr - wr).abs() < 0.5,
+                    "{name} e{e} t{t}: {l} {rr}"
+                );
+                let f = d.frame(1, t);
+                let (l, rr) = (mean(f, 84, 5, 37), mean(f, 84, 47, 79));
+                assert!((l - wl).abs() < 5.0 && (rr - wr).abs() < 5.0);
+                for j in 0..4 {
+                    let a = d.action.as_ref().unwrap()[t * 4 + j];
+                    assert_eq!(a.to_bits(), action(e, t, j).to_bits());
+                }
+            }
+        }
+    }
+    // --cameras takes an image feature alone
+    let out = tmp.path().join("front-only");
+    ok(&import(
+        &fixture("v30-image"),
+        &out,
+        &["--cameras", "front"],
+    ));
+    let r = EpisodeReader::open(&episodes(&out)[0]).unwrap();
+    assert_eq!(r.meta().info.cameras.len(), 1);
 }
 
 #[test]
