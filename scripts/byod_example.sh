@@ -8,7 +8,8 @@
 #   test starts, beside the scripted expert on the same starts.
 # It is a walkthrough at toy scale (24 videos, 30 MS demos, 600 + 2,000 training steps, 10 eval
 # episodes): it shows the commands work together, not what video pretraining is worth
-# (docs/RESULTS.md, Figure 2). About 8 minutes on an idle 2-core machine after the build.
+# (docs/RESULTS.md, Figure 2). 951 s after the build on a 2-core machine loaded by other work
+# (load 9-10; docs/IMPORT.md, "The run"); less when idle.
 #
 #   scripts/byod_example.sh [--out DIR]      # default DIR: byod-out
 #
@@ -24,7 +25,7 @@ OUT="byod-out"
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) OUT="$2"; shift 2 ;;
-    -h|--help) sed -n 2,20p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,21p "$0"; exit 0 ;;
     *) echo "byod_example.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done

@@ -485,18 +485,8 @@ fn slow_collect(out: &Path, episodes: u32) -> Output {
 
 /// Waits up to `secs` for `n` episode files in `dir` (the run is then mid-collection).
 fn wait_for_episodes(child: &mut std::process::Child, dir: &Path, n: usize, secs: u64) {
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(secs);
-    while episodes(dir).len() < n {
-        if let Some(status) = child.try_wait().unwrap() {
-            panic!("heetr collect ended ({status}) before writing {n} episode(s)");
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "no {n} episode(s) in {} within {secs} s",
-            dir.display()
-        );
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    let what = format!("{n} episode(s) were in {}", dir.display());
+    common::wait_until(child, secs, &what, || episodes(dir).len() >= n);
 }
 
 /// The child's output once it exits, killing it after `secs`.
@@ -514,14 +504,6 @@ fn finish(mut child: std::process::Child, secs: u64) -> Output {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     child.wait_with_output().unwrap()
-}
-
-fn kill(sig: &str, target: &str) {
-    let st = std::process::Command::new("kill")
-        .args([sig, "--", target])
-        .status()
-        .unwrap();
-    assert!(st.success(), "kill {sig} {target}");
 }
 
 /// Hidden temp files (`.NAME.PID.tmp`) left in `dir`.
@@ -561,7 +543,7 @@ fn a_second_writer_is_refused_and_a_killed_writers_lock_does_not_block() {
         stderr(&index)
     );
     // kill -9 leaves the lock file (and maybe a temp file) behind: neither blocks a rerun
-    kill("-KILL", &first.id().to_string());
+    common::kill("-KILL", &first.id().to_string());
     let _ = first.wait();
     assert!(out.join(heetr_data::LOCK_FILE).is_file());
     let done = episodes(&out).len();
@@ -584,7 +566,7 @@ fn sigint_and_sigterm_stop_a_collection_cleanly_and_the_rerun_resumes() {
     // heetr started with SIGINT ignored
     let mut run = spawn_collect(&out, 30, true);
     wait_for_episodes(&mut run, &out, 1, 120);
-    kill("-INT", &format!("-{}", run.id()));
+    common::kill("-INT", &format!("-{}", run.id()));
     let o = finish(run, 60);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(130), "{err}");
@@ -602,7 +584,7 @@ fn sigint_and_sigterm_stop_a_collection_cleanly_and_the_rerun_resumes() {
     // SIGTERM to heetr alone (its servers get EOF): the rerun resumes, then stops with 143
     let mut run = spawn_collect(&out, 30, false);
     wait_for_episodes(&mut run, &out, n + 1, 120);
-    kill("-TERM", &run.id().to_string());
+    common::kill("-TERM", &run.id().to_string());
     let o = finish(run, 60);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(143), "{err}");

@@ -79,17 +79,7 @@ fn lerobots_loader_reads_the_export_back() {
     let tmp = tempfile::tempdir().unwrap();
     let ds_dir = fixture(tmp.path());
     let out = tmp.path().join("lerobot/door-lock");
-    let stdout = ok(&heetr(&[
-        "export",
-        "lerobot",
-        ds_dir.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--codec",
-        "h264",
-        "--crf",
-        "18",
-    ]));
+    let stdout = ok(&export(&ds_dir, &out, &["--codec", "h264", "--crf", "18"]));
     assert!(
         stdout.contains("LeRobot v3.0 dataset, 2 episodes"),
         "{stdout}"
@@ -204,32 +194,12 @@ fn export_errors_are_one_line_and_leave_nothing() {
     let taken = tmp.path().join("taken");
     std::fs::create_dir_all(&taken).unwrap();
     std::fs::write(taken.join("x"), b"").unwrap();
-    let o = heetr(&[
-        "export",
-        "lerobot",
-        ds_dir.to_str().unwrap(),
-        "--out",
-        taken.to_str().unwrap(),
-    ]);
+    let o = export(&ds_dir, &taken, &[]);
     fails(&o, &["already exists", "pass a new --out"]);
     let out = tmp.path().join("out");
-    let o = heetr(&[
-        "export",
-        "lerobot",
-        ds_dir.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--codec",
-        "vp9",
-    ]);
+    let o = export(&ds_dir, &out, &["--codec", "vp9"]);
     fails(&o, &["--codec vp9", "av1"]);
-    let o = heetr(&[
-        "export",
-        "lerobot",
-        tmp.path().join("nope").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = export(&tmp.path().join("nope"), &out, &[]);
     fails(&o, &["no such dataset directory"]);
     assert!(!out.exists());
 }
@@ -248,28 +218,25 @@ fn spawn_export(dir: &Path, out: &Path) -> std::process::Child {
         .expect("spawn heetr export")
 }
 
-/// Waits (up to 120 s) until the export's hidden build directory holds a file: it is writing.
+/// Waits (up to 120 s) until the export's hidden build directory exists: it is writing.
 fn wait_for_writing(child: &mut std::process::Child, partial: &Path) {
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
-    while !partial.join("meta/info.json").exists() && !partial.join("videos").exists() {
-        if let Some(status) = child.try_wait().unwrap() {
-            panic!("the export ended ({status}) before it started writing");
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "{} not written within 120 s",
-            partial.display()
-        );
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    let what = format!("{} was written", partial.display());
+    common::wait_until(child, 120, &what, || {
+        partial.join("meta/info.json").exists() || partial.join("videos").exists()
+    });
 }
 
-fn kill(sig: &str, target: &str) {
-    let st = Command::new("kill")
-        .args([sig, "--", target])
-        .status()
-        .unwrap();
-    assert!(st.success(), "kill {sig} {target}");
+/// `heetr export lerobot DATASET --out OUT EXTRA...`.
+fn export(dataset: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut a = vec![
+        "export",
+        "lerobot",
+        dataset.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    a.extend_from_slice(extra);
+    heetr(&a)
 }
 
 #[test]
@@ -298,7 +265,7 @@ fn sigint_and_sigterm_stop_an_export_and_leave_nothing_and_a_rerun_starts_fresh(
     // Ctrl-C: SIGINT to the whole group, the Python writer included
     let mut run = spawn_export(&ds_dir, &out);
     wait_for_writing(&mut run, &partial);
-    kill("-INT", &format!("-{}", run.id()));
+    common::kill("-INT", &format!("-{}", run.id()));
     let o = run.wait_with_output().unwrap();
     let err = common::stderr(&o);
     assert_eq!(o.status.code(), Some(130), "{err}");
@@ -316,11 +283,16 @@ fn sigint_and_sigterm_stop_an_export_and_leave_nothing_and_a_rerun_starts_fresh(
     );
     assert!(!line.contains("after 60 of"), "{line}");
     assert!(!out.exists() && !partial.exists(), "{err}");
+    // nothing at all: the export's lock directory went with it
+    let left = std::fs::read_dir(tmp.path().join("exports"))
+        .unwrap()
+        .count();
+    assert_eq!(left, 0, "{err}");
 
     // SIGTERM to heetr alone (the writer gets EOF): 143, nothing left either
     let mut run = spawn_export(&ds_dir, &out);
     wait_for_writing(&mut run, &partial);
-    kill("-TERM", &run.id().to_string());
+    common::kill("-TERM", &run.id().to_string());
     let o = run.wait_with_output().unwrap();
     let err = common::stderr(&o);
     assert_eq!(o.status.code(), Some(143), "{err}");
@@ -337,15 +309,7 @@ fn sigint_and_sigterm_stop_an_export_and_leave_nothing_and_a_rerun_starts_fresh(
         b"left by a killed export",
     )
     .unwrap();
-    let o = heetr(&[
-        "export",
-        "lerobot",
-        ds_dir.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--codec",
-        "h264",
-    ]);
+    let o = export(&ds_dir, &out, &["--codec", "h264"]);
     let stdout = ok(&o);
     assert!(
         common::stderr(&o).contains(&format!(
@@ -360,4 +324,53 @@ fn sigint_and_sigterm_stop_an_export_and_leave_nothing_and_a_rerun_starts_fresh(
         "{stdout}"
     );
     assert!(!out.join("data/stale.parquet").exists() && !partial.exists());
+}
+
+/// One export per `--out`: while another process holds it (here this test, through the lock
+/// an export takes on the hidden `.OUT.lock` beside `--out`), an export to it stops at once,
+/// names the holder and leaves the other's build directory alone; once free, it exports, and
+/// the lock directory goes with it.
+#[test]
+fn a_second_export_to_the_same_out_is_refused_and_names_the_holder() {
+    if venv_python_with("av").is_none() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let ds_dir = fixture(tmp.path());
+    let out = tmp.path().join("lerobot/door-lock");
+    let lock_dir = tmp.path().join("lerobot/.door-lock.lock");
+    let partial = tmp.path().join("lerobot/.door-lock.partial");
+    let lock = heetr_data::DatasetLock::acquire(&lock_dir).unwrap();
+    // the holder's build directory, part way
+    std::fs::create_dir_all(partial.join("meta")).unwrap();
+    std::fs::write(partial.join("meta/info.json"), b"{}").unwrap();
+    let o = export(&ds_dir, &out, &["--codec", "h264"]);
+    fails(
+        &o,
+        &[
+            &format!("{} is being exported by another process", out.display()),
+            &format!("pid {} on ", std::process::id()),
+            "pass another --out",
+        ],
+    );
+    assert!(!out.exists());
+    assert_eq!(
+        std::fs::read(partial.join("meta/info.json")).unwrap(),
+        b"{}"
+    );
+    drop(lock);
+    // free: the leftover is the interrupted export's, removed; the export runs whole
+    let o = export(&ds_dir, &out, &["--codec", "h264"]);
+    let stdout = ok(&o);
+    assert!(
+        stdout.contains("LeRobot v3.0 dataset, 2 episodes"),
+        "{stdout}"
+    );
+    assert!(out.join("meta/info.json").is_file());
+    assert!(!partial.exists() && !lock_dir.exists());
+    let names: Vec<String> = std::fs::read_dir(tmp.path().join("lerobot"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(names, ["door-lock"]);
 }

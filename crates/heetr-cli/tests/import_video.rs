@@ -1,9 +1,10 @@
 //! `heetr import video` end to end: python/tests/make_videos.py writes small clips (frame t is
 //! flat grey of level 16 + 20 t, so a decoded frame's index reads back from its mean) in H.264,
 //! VP9 and AV1, and one corrupt file; the binary imports them, heetr-data reads the result back,
-//! `heetr data validate` passes, a rerun resumes, and a tiny pretraining run trains on them. Needs
-//! `<repo>/.venv` with PyAV (scripts/setup_python.sh); without it the tests print SKIPPED and
-//! pass, except under CI.
+//! `heetr data validate` passes, a rerun resumes; and Meta-World renders made into a folder of
+//! videos by `heetr_env.render_videos` import and train with configs/metaworld/pretrain-byod-cpu.toml
+//! (docs/IMPORT.md, "Pretrain on your own videos"). Needs `<repo>/.venv` with PyAV and Meta-World
+//! (scripts/setup_python.sh); without it the tests print SKIPPED and pass, except under CI.
 
 mod common;
 
@@ -272,24 +273,57 @@ fn fps_size_camera_and_tasks_csv() {
     assert!(episodes(&out2).is_empty());
 }
 
+/// The first step of docs/IMPORT.md, "Pretrain on your own videos" (scripts/byod_example.sh),
+/// at tiny sizes: Meta-World expert rollouts rendered and encoded by
+/// `python -m heetr_env.render_videos` (a folder per task), imported, validated, and trained on
+/// for a few steps with the walkthrough's config, beside a stand-in MS dataset.
 #[test]
-fn imported_video_validates_and_trains() {
-    let Some(py) = venv_python() else { return };
-    let tmp = tempfile::tempdir().unwrap();
-    let v = tmp.path().join("clips");
-    for (i, codec) in ["libx264", "libsvtav1", "libx265"].iter().enumerate() {
-        make(&py, &v.join(format!("reach-v3/clip{i}.mp4")), codec, 24, 10);
+fn rendered_metaworld_videos_import_validate_and_train_with_the_byod_config() {
+    let Some(py) = venv_python_with("metaworld") else {
+        return;
+    };
+    if venv_python().is_none() {
+        return;
     }
-    // the tiny pretraining config's MD dataset is the import; its MS dataset a stand-in
-    let md = tmp.path().join("data/metaworld/md-pretrain");
-    ok(&import(&[
-        v.to_str().unwrap(),
+    let tmp = tempfile::tempdir().unwrap();
+    let videos = tmp.path().join("videos");
+    let o = Command::new(&py)
+        .args(["-m", "heetr_env.render_videos"])
+        .arg(&videos)
+        .args(["--tasks", "reach,drawer-close", "--episodes", "1"])
+        .args(["--max-steps", "11", "--size", "96x128"])
+        .env("PYTHONPATH", repo_root().join("python"))
+        .output()
+        .expect("run heetr_env.render_videos");
+    assert!(o.status.success(), "render_videos: {}", stderr(&o));
+    // the config's MD path, relative to the working directory
+    let md = tmp.path().join("data/byod/md-videos");
+    let so = ok(&import(&[
+        videos.to_str().unwrap(),
         "--out",
         md.to_str().unwrap(),
     ]));
+    assert!(
+        so.contains("2 episodes (0 of 2 videos already there, 2 imported now)"),
+        "{so}"
+    );
+    assert!(
+        so.contains("tasks: drawer-close-v3 (1), reach-v3 (1)"),
+        "{so}"
+    );
     ok(&heetr(&["data", "validate", md.to_str().unwrap()]));
+    for p in episodes(&md) {
+        let m = EpisodeReader::open(&p).unwrap().meta().clone();
+        assert!(m.has.video && !m.has.proprio && !m.has.action);
+        // the reset frame and one per action; one video frame per control step at 80 Hz
+        assert_eq!((m.num_steps, m.info.control_hz), (12, 80.0));
+        assert_eq!(m.info.extra["source_codec"], "h264");
+        assert_eq!(m.info.extra["source_size"], "96x128");
+        let c = &m.info.cameras[0];
+        assert_eq!((c.name.as_str(), c.height, c.width), ("corner", 84, 84));
+    }
     heetr_train::synthetic::write_dataset(
-        &tmp.path().join("data/metaworld/ms-pretrain"),
+        &tmp.path().join("data/byod/ms-pretrain"),
         &heetr_train::synthetic::SyntheticSpec {
             episodes: 4,
             image: 84,
@@ -299,7 +333,7 @@ fn imported_video_validates_and_trains() {
         },
     )
     .unwrap();
-    let cfg = repo_root().join("configs/metaworld/pretrain-heetr-tiny.toml");
+    let cfg = repo_root().join("configs/metaworld/pretrain-byod-cpu.toml");
     let o = heetr_in(
         tmp.path(),
         &[
@@ -307,9 +341,11 @@ fn imported_video_validates_and_trains() {
             "--config",
             cfg.to_str().unwrap(),
             "--out",
-            "runs/video",
+            "runs/byod",
             "--set",
             "train.steps=3",
+            "--set",
+            "train.batch_size=4",
             "--set",
             "train.checkpoint_every=3",
             "--set",
@@ -319,8 +355,85 @@ fn imported_video_validates_and_trains() {
         ],
     );
     assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
+    // both datasets were drawn from, the MD one with the video loss alone
+    let err = stderr(&o);
+    assert!(err.contains("md-videos") && err.contains("ms"), "{err}");
     assert!(tmp
         .path()
-        .join("runs/video/checkpoints/step-000003")
+        .join("runs/byod/checkpoints/step-000003")
         .is_dir());
+}
+
+/// Ctrl-C part way through a streamed import (the path `heetr import lerobot` and `heetr import
+/// rosbag` share): SIGINT to the whole process group, the Python reader included, stops it with
+/// exit 130 and "stopped by SIGINT: N of M ..."; the N episodes on disk validate, no temp file is
+/// left, and the rerun keeps them and imports the rest.
+#[test]
+fn sigint_stops_a_video_import_part_way_and_the_rerun_resumes() {
+    use std::os::unix::process::CommandExt;
+    let Some(py) = venv_python() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    // 40 copies of one 300-frame 240x320 H.264 clip: seconds to import
+    let one = tmp.path().join("one.mp4");
+    let o = Command::new(&py)
+        .arg(repo_root().join("python/tests/make_videos.py"))
+        .arg(&one)
+        .args(["--codec", "libx264", "--frames", "300", "--fps", "30"])
+        .args(["--size", "240x320"])
+        .output()
+        .expect("run make_videos.py");
+    assert!(o.status.success(), "make_videos.py: {}", stderr(&o));
+    let v = tmp.path().join("videos/reach-v3");
+    std::fs::create_dir_all(&v).unwrap();
+    for i in 0..40 {
+        std::fs::copy(&one, v.join(format!("clip{i:02}.mp4"))).unwrap();
+    }
+    let out = tmp.path().join("md");
+    let videos = tmp.path().join("videos");
+    let args = [
+        "import",
+        "video",
+        videos.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let mut child = common::heetr_cmd()
+        .args(&args)
+        .process_group(0)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn heetr import video");
+    let what = format!("an episode was in {}", out.display());
+    common::wait_until(&mut child, 120, &what, || !episodes(&out).is_empty());
+    common::kill("-INT", &format!("-{}", child.id()));
+    let o = child.wait_with_output().unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    let n = episodes(&out).len();
+    assert!((1..40).contains(&n), "{n} episodes: {err}");
+    assert!(
+        err.contains(&format!(
+            "stopped by SIGINT: {n} of 40 episodes written ({n} by this run)"
+        )),
+        "{err}"
+    );
+    let temps: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect();
+    assert!(temps.is_empty(), "{temps:?}");
+    ok(&heetr(&["data", "validate", out.to_str().unwrap()]));
+    for p in episodes(&out) {
+        assert_eq!(EpisodeReader::open(&p).unwrap().meta().num_steps, 300);
+    }
+    let so = ok(&heetr(&args));
+    assert!(
+        so.contains(&format!(
+            "40 episodes ({n} of 40 videos already there, {} imported now)",
+            40 - n
+        )),
+        "{so}"
+    );
 }

@@ -135,7 +135,13 @@ pub fn import_lerobot(spec: &LerobotSpec, progress: &dyn Progress) -> Result<Str
                 progress.advance(1);
                 progress.status(&format!("{steps} steps"));
             }
+            // asked to stop; an error then is the stop reaching the reader too (Ctrl-C signals
+            // the whole foreground group): the episode in flight is dropped either way
             Ok(None) => {
+                stopped = true;
+                break;
+            }
+            Err(_) if progress.should_stop() => {
                 stopped = true;
                 break;
             }

@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use heetr_data::{Dataset, EpisodeReader, ManifestEntry};
+use heetr_data::{DataError, Dataset, DatasetLock, EpisodeReader, ManifestEntry};
 use heetr_env::lerobot_export::{CreateSpec, ExportCamera, LerobotWriter, CHUNK_BYTES};
 
 use crate::error::{io, CollectError, Result};
@@ -111,13 +111,57 @@ fn differs(a: &Layout, b: &Layout) -> Option<String> {
     }
 }
 
-/// The hidden directory the export is built in, beside `out`.
-fn partial_dir(out: &Path) -> PathBuf {
+/// The hidden directory `.<out name>.<what>` beside `out`.
+fn sibling(out: &Path, what: &str) -> PathBuf {
     let name = out
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_else(|| "lerobot".into());
-    out.with_file_name(format!(".{name}.partial"))
+    out.with_file_name(format!(".{name}.{what}"))
+}
+
+/// The hidden directory the export is built in, beside `out`.
+fn partial_dir(out: &Path) -> PathBuf {
+    sibling(out, "partial")
+}
+
+/// One export per `--out`: heetr-data's [`DatasetLock`] on the hidden sibling `.<out>.lock`
+/// (not inside the build directory, which a rerun removes and the end renames), held from
+/// before `--out` is looked at until the export ends. A second export to the same `--out` stops
+/// at once, naming the holder, instead of removing the first one's build directory as the
+/// leftover of an interrupted export. The lock directory is removed when the export ends, however
+/// it ends short of `kill -9` (a lock left then blocks no one): an export that locked the file
+/// just before it was removed finds its lock not current and acquires again.
+struct ExportLock {
+    dir: PathBuf,
+    _lock: DatasetLock,
+}
+
+impl ExportLock {
+    fn acquire(out: &Path) -> Result<ExportLock> {
+        let dir = sibling(out, "lock");
+        loop {
+            let lock = DatasetLock::acquire(&dir).map_err(|e| match e {
+                DataError::Locked { holder, .. } => CollectError::Input(format!(
+                    "{} is being exported by another process: {holder} (it holds {}); wait for it to finish (or stop it), or pass another --out",
+                    out.display(),
+                    dir.display()
+                )),
+                e => e.into(),
+            })?;
+            if lock.is_current() {
+                return Ok(ExportLock { dir, _lock: lock });
+            }
+        }
+    }
+}
+
+impl Drop for ExportLock {
+    fn drop(&mut self) {
+        // removed while held; the lock itself goes with the field after this
+        let _ = std::fs::remove_file(self.dir.join(heetr_data::LOCK_FILE));
+        let _ = std::fs::remove_dir(&self.dir);
+    }
 }
 
 /// Export `spec.dataset` to `spec.out`.
@@ -140,6 +184,7 @@ pub fn export_lerobot(spec: &LerobotExportSpec, progress: &dyn Progress) -> Resu
             spec.crf
         )));
     }
+    let _lock = ExportLock::acquire(&spec.out)?;
     if spec.out.exists() {
         let empty = spec.out.is_dir()
             && std::fs::read_dir(&spec.out)

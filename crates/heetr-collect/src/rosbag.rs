@@ -388,6 +388,8 @@ pub fn import_rosbag(spec: &RosbagSpec, progress: &dyn Progress) -> Result<Strea
                 progress.status(&format!("{steps} steps"));
             }
             Ok(None) => break, // asked to stop: the episode in flight is dropped
+            // the stop reached the reader too (Ctrl-C signals the whole foreground group)
+            Err(_) if progress.should_stop() => break,
             Err(e) => {
                 progress.finish();
                 let _ = reader.close();

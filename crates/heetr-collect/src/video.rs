@@ -107,6 +107,8 @@ pub fn import_video(spec: &VideoSpec, progress: &dyn Progress) -> Result<StreamS
         let opened = reader.open(&file, h, w, spec.fps, camera);
         let (info, layout) = match opened {
             Ok(x) => x,
+            // Ctrl-C signals the whole foreground group: the reader's end is the stop
+            Err(_) if progress.should_stop() => break,
             Err(e) if is_bad_file(&e) => {
                 failed.push(e.to_string());
                 progress.warning(&format!("skipped: {e}"));
@@ -146,6 +148,7 @@ pub fn import_video(spec: &VideoSpec, progress: &dyn Progress) -> Result<StreamS
                 progress.status(&format!("{steps} frames"));
             }
             Ok(None) => break,
+            Err(_) if progress.should_stop() => break, // the stop reached the reader too
             Err(CollectError::Reader(e)) if is_bad_file(&e) => {
                 failed.push(e.to_string());
                 progress.warning(&format!("skipped: {e}"));

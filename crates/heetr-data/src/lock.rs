@@ -8,8 +8,10 @@
 //!
 //! The lock is the OS's (`flock(2)` through [`std::fs::File::try_lock`]), not the file's
 //! existence: it is released when the holder exits however it exits (`kill -9` included), so a
-//! lock file left behind never blocks anyone. The file itself is never removed (removing it would
-//! let two processes lock two different files of the same name). Readers (`heetr pretrain`,
+//! lock file left behind never blocks anyone. The dataset commands never remove the file (removing
+//! it would let two processes lock two different files of the same name); a caller that does
+//! remove its lock file (`heetr export lerobot`'s own lock directory) checks
+//! [`DatasetLock::is_current`] after acquiring and acquires again when it is not. Readers (`heetr pretrain`,
 //! `heetr data info`) take no lock: episodes appear by an atomic rename and a manifest written
 //! while a writer runs is stale (rebuilt) once the writer adds a file.
 
@@ -113,6 +115,25 @@ impl DatasetLock {
     /// The locked directory.
     pub fn dir(&self) -> &Path {
         &self.dir
+    }
+
+    /// Whether `dir/.heetr.lock` is still the file this lock holds: false once it was removed
+    /// (or replaced) after this process opened it, when the lock guards nothing. Only a caller
+    /// that removes lock files needs to ask (after acquiring; then acquire again).
+    pub fn is_current(&self) -> bool {
+        let now = std::fs::metadata(self.dir.join(LOCK_FILE));
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::MetadataExt;
+            match (self.file.metadata(), now) {
+                (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+                _ => false,
+            }
+        }
+        #[cfg(not(unix))]
+        {
+            now.is_ok()
+        }
     }
 
     /// Who holds `dir` now, if anyone: `None` when it is free (nothing is locked by asking).
@@ -223,6 +244,18 @@ mod tests {
         assert!(dir.join(LOCK_FILE).is_file());
         let again = DatasetLock::acquire(&dir).unwrap();
         assert_eq!(again.dir(), dir);
+    }
+
+    #[test]
+    fn a_lock_whose_file_was_removed_is_not_current() {
+        let tmp = tempfile::tempdir().unwrap();
+        let lock = DatasetLock::acquire(tmp.path()).unwrap();
+        assert!(lock.is_current());
+        std::fs::remove_file(tmp.path().join(LOCK_FILE)).unwrap();
+        assert!(!lock.is_current());
+        // a new file of the same name is another lock: this one still guards nothing
+        let other = DatasetLock::acquire(tmp.path()).unwrap();
+        assert!(other.is_current() && !lock.is_current());
     }
 
     #[test]

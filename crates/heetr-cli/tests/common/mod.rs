@@ -149,3 +149,33 @@ pub fn venv_python() -> Option<PathBuf> {
 pub fn venv_python_with(module: &str) -> Option<PathBuf> {
     python_gate::venv_python_with(&repo_root(), module)
 }
+
+/// `kill SIG -- TARGET` (a pid, or `-PGID` for a process group); asserts it was delivered.
+pub fn kill(sig: &str, target: &str) {
+    let st = Command::new("kill")
+        .args([sig, "--", target])
+        .status()
+        .unwrap();
+    assert!(st.success(), "kill {sig} {target}");
+}
+
+/// Polls `ready` until it says yes, for up to `secs`; panics, naming `what`, when `child` exits
+/// first or time runs out (the child is then still running, part way through its work).
+pub fn wait_until(
+    child: &mut std::process::Child,
+    secs: u64,
+    what: &str,
+    mut ready: impl FnMut() -> bool,
+) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(secs);
+    while !ready() {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the command ended ({status}) before {what}");
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "not {what} within {secs} s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
