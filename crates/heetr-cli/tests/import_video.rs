@@ -398,7 +398,7 @@ fn sigint_stops_a_video_import_part_way_and_the_rerun_resumes() {
         out.to_str().unwrap(),
     ];
     let mut child = common::heetr_cmd()
-        .args(&args)
+        .args(args)
         .process_group(0)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
