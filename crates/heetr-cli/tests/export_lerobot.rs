@@ -79,17 +79,7 @@ fn lerobots_loader_reads_the_export_back() {
     let tmp = tempfile::tempdir().unwrap();
     let ds_dir = fixture(tmp.path());
     let out = tmp.path().join("lerobot/door-lock");
-    let stdout = ok(&heetr(&[
-        "export",
-        "lerobot",
-        ds_dir.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--codec",
-        "h264",
-        "--crf",
-        "18",
-    ]));
+    let stdout = ok(&export(&ds_dir, &out, &["--codec", "h264", "--crf", "18"]));
     assert!(
         stdout.contains("LeRobot v3.0 dataset, 2 episodes"),
         "{stdout}"
@@ -204,32 +194,183 @@ fn export_errors_are_one_line_and_leave_nothing() {
     let taken = tmp.path().join("taken");
     std::fs::create_dir_all(&taken).unwrap();
     std::fs::write(taken.join("x"), b"").unwrap();
-    let o = heetr(&[
-        "export",
-        "lerobot",
-        ds_dir.to_str().unwrap(),
-        "--out",
-        taken.to_str().unwrap(),
-    ]);
+    let o = export(&ds_dir, &taken, &[]);
     fails(&o, &["already exists", "pass a new --out"]);
     let out = tmp.path().join("out");
-    let o = heetr(&[
-        "export",
-        "lerobot",
-        ds_dir.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--codec",
-        "vp9",
-    ]);
+    let o = export(&ds_dir, &out, &["--codec", "vp9"]);
     fails(&o, &["--codec vp9", "av1"]);
-    let o = heetr(&[
-        "export",
-        "lerobot",
-        tmp.path().join("nope").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = export(&tmp.path().join("nope"), &out, &[]);
     fails(&o, &["no such dataset directory"]);
     assert!(!out.exists());
+}
+
+/// `heetr export lerobot` of `dir` into `out` in a process group of its own, so that a signal
+/// can reach it and its Python writer together, as Ctrl-C in a terminal does.
+fn spawn_export(dir: &Path, out: &Path) -> std::process::Child {
+    use std::os::unix::process::CommandExt;
+    common::heetr_cmd()
+        .args(["export", "lerobot", dir.to_str().unwrap(), "--out"])
+        .arg(out)
+        .process_group(0)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn heetr export")
+}
+
+/// Waits (up to 120 s) until the export's hidden build directory exists: it is writing.
+fn wait_for_writing(child: &mut std::process::Child, partial: &Path) {
+    let what = format!("{} was written", partial.display());
+    common::wait_until(child, 120, &what, || {
+        partial.join("meta/info.json").exists() || partial.join("videos").exists()
+    });
+}
+
+/// `heetr export lerobot DATASET --out OUT EXTRA...`.
+fn export(dataset: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut a = vec![
+        "export",
+        "lerobot",
+        dataset.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    a.extend_from_slice(extra);
+    heetr(&a)
+}
+
+#[test]
+fn sigint_and_sigterm_stop_an_export_and_leave_nothing_and_a_rerun_starts_fresh() {
+    if venv_python_with("av").is_none() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    // 60 episodes of 96x96 frames, AV1 (the default codec): seconds to export, so it is caught
+    // part way
+    let ds_dir = tmp.path().join("ds");
+    heetr_train::synthetic::write_dataset(
+        &ds_dir,
+        &heetr_train::synthetic::SyntheticSpec {
+            episodes: 60,
+            min_steps: 60,
+            max_steps: 80,
+            image: 96,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let out = tmp.path().join("exports/ds-lerobot");
+    let partial = tmp.path().join("exports/.ds-lerobot.partial");
+
+    // Ctrl-C: SIGINT to the whole group, the Python writer included
+    let mut run = spawn_export(&ds_dir, &out);
+    wait_for_writing(&mut run, &partial);
+    common::kill("-INT", &format!("-{}", run.id()));
+    let o = run.wait_with_output().unwrap();
+    let err = common::stderr(&o);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    let line = err
+        .lines()
+        .find(|l| l.contains("stopped by SIGINT: export abandoned after "))
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!(
+        line.contains(" of 60 episodes; nothing was written to ")
+            && line.contains(&format!(
+                "(the build directory {} was removed); rerun the same command to export from the start",
+                partial.display()
+            )),
+        "{line}"
+    );
+    assert!(!line.contains("after 60 of"), "{line}");
+    assert!(!out.exists() && !partial.exists(), "{err}");
+    // nothing at all: the export's lock directory went with it
+    let left = std::fs::read_dir(tmp.path().join("exports"))
+        .unwrap()
+        .count();
+    assert_eq!(left, 0, "{err}");
+
+    // SIGTERM to heetr alone (the writer gets EOF): 143, nothing left either
+    let mut run = spawn_export(&ds_dir, &out);
+    wait_for_writing(&mut run, &partial);
+    common::kill("-TERM", &run.id().to_string());
+    let o = run.wait_with_output().unwrap();
+    let err = common::stderr(&o);
+    assert_eq!(o.status.code(), Some(143), "{err}");
+    assert!(
+        err.contains("stopped by SIGTERM: export abandoned after "),
+        "{err}"
+    );
+    assert!(!out.exists() && !partial.exists(), "{err}");
+
+    // what a kill -9 leaves (a build directory): the rerun removes it, says so, exports whole
+    std::fs::create_dir_all(partial.join("data")).unwrap();
+    std::fs::write(
+        partial.join("data/stale.parquet"),
+        b"left by a killed export",
+    )
+    .unwrap();
+    let o = export(&ds_dir, &out, &["--codec", "h264"]);
+    let stdout = ok(&o);
+    assert!(
+        common::stderr(&o).contains(&format!(
+            "removing {} left by an interrupted export; exporting from the start",
+            partial.display()
+        )),
+        "{}",
+        common::stderr(&o)
+    );
+    assert!(
+        stdout.contains("LeRobot v3.0 dataset, 60 episodes"),
+        "{stdout}"
+    );
+    assert!(!out.join("data/stale.parquet").exists() && !partial.exists());
+}
+
+/// One export per `--out`: while another process holds it (here this test, through the lock
+/// an export takes on the hidden `.OUT.lock` beside `--out`), an export to it stops at once,
+/// names the holder and leaves the other's build directory alone; once free, it exports, and
+/// the lock directory goes with it.
+#[test]
+fn a_second_export_to_the_same_out_is_refused_and_names_the_holder() {
+    if venv_python_with("av").is_none() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let ds_dir = fixture(tmp.path());
+    let out = tmp.path().join("lerobot/door-lock");
+    let lock_dir = tmp.path().join("lerobot/.door-lock.lock");
+    let partial = tmp.path().join("lerobot/.door-lock.partial");
+    let lock = heetr_data::DatasetLock::acquire(&lock_dir).unwrap();
+    // the holder's build directory, part way
+    std::fs::create_dir_all(partial.join("meta")).unwrap();
+    std::fs::write(partial.join("meta/info.json"), b"{}").unwrap();
+    let o = export(&ds_dir, &out, &["--codec", "h264"]);
+    fails(
+        &o,
+        &[
+            &format!("{} is being exported by another process", out.display()),
+            &format!("pid {} on ", std::process::id()),
+            "pass another --out",
+        ],
+    );
+    assert!(!out.exists());
+    assert_eq!(
+        std::fs::read(partial.join("meta/info.json")).unwrap(),
+        b"{}"
+    );
+    drop(lock);
+    // free: the leftover is the interrupted export's, removed; the export runs whole
+    let o = export(&ds_dir, &out, &["--codec", "h264"]);
+    let stdout = ok(&o);
+    assert!(
+        stdout.contains("LeRobot v3.0 dataset, 2 episodes"),
+        "{stdout}"
+    );
+    assert!(out.join("meta/info.json").is_file());
+    assert!(!partial.exists() && !lock_dir.exists());
+    let names: Vec<String> = std::fs::read_dir(tmp.path().join("lerobot"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(names, ["door-lock"]);
 }
