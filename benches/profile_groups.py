@@ -7,7 +7,7 @@ cats = [("implicit-GEMM microkernel (conv_avx2::kernel)", r"conv_avx2::kernel"),
         ("gemm crate microkernel (im2col path, transformer)", r"gemm_f32::microkernel"),
         ("gemm crate packing and dispatch", r"gemm_common|gemm_f32|gemm::"),
         # Map::fold: the iterator loops of kernels::alloc::par_collect (conv output, norms, pool)
-        ("HEETR kernels' passes (packing, col2im, norms, layout: rayon closures)", r"pack_runs|core::ops::function|heetr_core::kernels|rayon::iter|adapters::map::Map<I,F>"),
+        ("HEETR kernels' passes (packing, col2im, norms, layout: rayon closures)", r"pack_runs|core::ops::function|heetr_core::kernels|heetr_kernels|rayon::iter|adapters::map::Map<I,F>"),
         ("memset / memmove (libc)", r"__mem(set|move|cpy)"),
         ("kernel (page faults, scheduling)", r"\[k\]"),
         ("random numbers (crops, dropout keys, init)", r"random|distribution|Distribution|chacha|ChaCha|dropout"),

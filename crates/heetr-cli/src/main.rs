@@ -52,9 +52,9 @@ enum Cmd {
 }
 
 fn main() {
-    heetr_core::kernels::retain_freed_memory();
+    heetr_kernels::retain_freed_memory();
     // HEETR_KERNELS=burn: burn's own ops instead of HEETR's CPU kernels (an A/B of the kernels).
-    if let Err(e) = heetr_core::kernels::set_kernels_from_env() {
+    if let Err(e) = heetr_kernels::set_kernels_from_env() {
         eprintln!("error: {e}");
         std::process::exit(2);
     }

@@ -47,14 +47,14 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    heetr_core::kernels::retain_freed_memory();
+    heetr_kernels::retain_freed_memory();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mode = args.first().map(String::as_str).unwrap_or("train");
     let model = args.get(1).map(String::as_str).unwrap_or("small");
     let cfg = config(model);
-    // HEETR_KERNELS=burn: burn's own ops everywhere (the A/B of heetr_core::kernels).
-    heetr_core::kernels::set_kernels_from_env().unwrap_or_else(|e| panic!("{e}"));
-    let kernels = if heetr_core::kernels::kernels_enabled() {
+    // HEETR_KERNELS=burn: burn's own ops everywhere (the A/B of heetr_kernels).
+    heetr_kernels::set_kernels_from_env().unwrap_or_else(|e| panic!("{e}"));
+    let kernels = if heetr_kernels::kernels_enabled() {
         "heetr"
     } else {
         "burn"

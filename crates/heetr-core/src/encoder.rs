@@ -20,7 +20,6 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
 use crate::config::{EncoderKind, ModelConfig, NormKind};
-use crate::kernels;
 
 /// BatchNorm, GroupNorm or nothing. Two options instead of an enum keep tensor paths stable.
 #[derive(Module, Debug)]
@@ -55,14 +54,14 @@ impl Norm {
         if let Some(bn) = &self.bn {
             if train {
                 // Burn's rule: batch statistics when the device is autodiff and the layer is not frozen.
-                return kernels::batch_norm(bn, x, relu);
+                return heetr_kernels::batch_norm(bn, x, relu);
             }
-            return kernels::batch_norm_running(bn, x, relu);
+            return heetr_kernels::batch_norm_running(bn, x, relu);
         }
         if let Some(gn) = &self.gn {
-            return kernels::group_norm(gn, x, relu);
+            return heetr_kernels::group_norm(gn, x, relu);
         }
-        kernels::maybe_relu(x, relu)
+        heetr_kernels::maybe_relu(x, relu)
     }
 }
 
@@ -101,7 +100,7 @@ impl ConvNorm {
     /// Conv, norm, and ReLU when `relu`.
     fn forward(&self, x: Tensor<4>, train: bool, relu: bool) -> Tensor<4> {
         self.norm
-            .forward(kernels::conv2d(&self.conv, x), train, relu)
+            .forward(heetr_kernels::conv2d(&self.conv, x), train, relu)
     }
 }
 
@@ -221,7 +220,7 @@ impl CameraEncoder {
     pub fn keypoints_of(&self, x: Tensor<4>, train: bool) -> Tensor<2> {
         let mut x = x;
         if let (Some(stem), Some(pool)) = (&self.stem, &self.pool) {
-            x = kernels::max_pool2d(pool, stem.forward(x, train, true));
+            x = heetr_kernels::max_pool2d(pool, stem.forward(x, train, true));
         }
         for b in &self.blocks {
             x = b.forward(x, train);

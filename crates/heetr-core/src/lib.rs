@@ -40,7 +40,6 @@ pub mod encoder;
 pub mod error;
 pub mod groups;
 pub mod input;
-pub mod kernels;
 pub mod loss;
 pub mod model;
 pub mod policy;

@@ -38,8 +38,8 @@ use crate::config::{ActionHead, InputModality, ModelConfig, PositionKind};
 use crate::encoder::{frames_to_tensor, random_offsets, CameraEncoder};
 use crate::error::Result;
 use crate::input::{BatchPresence, ModelInput};
-use crate::kernels::{self, DropoutRng};
 use crate::transformer::Gpt;
+use heetr_kernels::DropoutRng;
 
 /// One learnable vector per modality (zero init, as PLEX's `impute_style='trainable'`).
 #[derive(Module, Debug)]
@@ -377,7 +377,7 @@ impl Heetr {
             .forward(Tensor::cat(vec![goal_tok, steps], 1));
         let drop_rng = train.then_some(&self.drop_rng);
         if let Some(rng) = drop_rng {
-            x = kernels::dropout(&self.embedder.drop, x, rng);
+            x = heetr_kernels::dropout(&self.embedder.drop, x, rng);
         }
         let n = 1 + w * s;
         let y = self

@@ -9,7 +9,7 @@ use burn::tensor::activation::{gelu, relu, softmax};
 use burn::tensor::{Bool, Device, Tensor};
 
 use crate::config::{Activation, ModelConfig};
-use crate::kernels::{self, DropoutRng};
+use heetr_kernels::DropoutRng;
 
 fn gpt_linear(din: usize, dout: usize, device: &Device) -> Linear {
     LinearConfig::new(din, dout)
@@ -57,7 +57,7 @@ impl Attention {
         let scores = scores.mask_fill(mask, f32::NEG_INFINITY);
         let mut att = softmax(scores, 3);
         if let Some(rng) = drop_rng {
-            att = kernels::dropout(&self.attn_drop, att, rng);
+            att = heetr_kernels::dropout(&self.attn_drop, att, rng);
         }
         let y = att.matmul(v).swap_dims(1, 2).reshape([b, n, h]);
         self.proj.forward(y)
@@ -91,7 +91,7 @@ impl Block {
         drop_rng: Option<&DropoutRng>,
     ) -> Tensor<3> {
         let drop = |t: Tensor<3>| match drop_rng {
-            Some(rng) => kernels::dropout(&self.drop, t, rng),
+            Some(rng) => heetr_kernels::dropout(&self.drop, t, rng),
             None => t,
         };
         let a = self

@@ -8,7 +8,7 @@ use burn::tensor::Device;
 use common::*;
 
 use heetr_core::clip::per_param_norms;
-use heetr_core::{kernels, losses, EncoderKind, Heetr, LossWeights, NormKind};
+use heetr_core::{losses, EncoderKind, Heetr, LossWeights, NormKind};
 
 #[test]
 fn a_training_step_on_the_kernels_equals_one_on_burns_ops() {
@@ -28,7 +28,7 @@ fn a_training_step_on_the_kernels_equals_one_on_burns_ops() {
         let m = Heetr::new(&cfg, &dev).unwrap();
         let input = random_input(&cfg, 3, 5);
         let step = |on: bool| {
-            kernels::set_kernels(on);
+            heetr_kernels::set_kernels(on);
             m.seed_crops(9);
             let out = m.forward(&input, true).unwrap();
             let l = losses(&out, &input, LossWeights::default(), true);
@@ -56,5 +56,5 @@ fn a_training_step_on_the_kernels_equals_one_on_burns_ops() {
             );
         }
     }
-    kernels::set_kernels(true);
+    heetr_kernels::set_kernels(true);
 }

@@ -68,7 +68,7 @@ fn layout(
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    heetr_core::kernels::retain_freed_memory();
+    heetr_kernels::retain_freed_memory();
     let a: Vec<String> = std::env::args().skip(1).collect();
     let usage = "usage: bench_fast_paths cache|dedup|layout small|paper BATCH STEPS [ROUNDS]";
     let (what, size) = (a.first().ok_or(usage)?, a.get(1).ok_or(usage)?);

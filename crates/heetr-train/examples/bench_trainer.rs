@@ -23,7 +23,7 @@ impl Observer for Times {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    heetr_core::kernels::retain_freed_memory();
+    heetr_kernels::retain_freed_memory();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let config = args
         .first()

@@ -2,12 +2,13 @@
 //! one batch-2 training step): forward, input gradient and weight gradient, each by the path
 //! `kernels::conv` takes on this CPU and by the im2col path, alternating in one process, best of
 //! `reps`; GFLOP/s.
-//! `cargo run --release -p heetr-core --example conv_probe -- [images=62] [reps=5]`
+//! `cargo run --release -p heetr-kernels --example conv_probe -- [images=62] [reps=5]`
 
 use std::hint::black_box;
 use std::time::Instant;
 
-use heetr_core::kernels::conv::{self, ConvShape};
+use heetr_kernels::conv;
+use heetr_kernels::conv_layout::ConvShape;
 
 fn secs(f: impl FnOnce()) -> f64 {
     let t = Instant::now();
@@ -22,7 +23,7 @@ fn data(len: usize, mul: usize) -> Vec<f32> {
 }
 
 fn main() {
-    heetr_core::kernels::retain_freed_memory();
+    heetr_kernels::retain_freed_memory();
     let args: Vec<usize> = std::env::args()
         .skip(1)
         .map(|s| s.parse().expect("arguments: [images] [reps]"))

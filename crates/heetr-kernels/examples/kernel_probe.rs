@@ -1,14 +1,13 @@
-//! Per-op probe: HEETR's CPU kernels (`heetr_core::kernels`) against burn's ops at the encoders'
+//! Per-op probe: HEETR's CPU kernels (`heetr_kernels`) against burn's ops at the encoders'
 //! layer shapes, forward + backward on an autodiff device, the two interleaved, best of `reps`;
 //! and the largest difference of outputs and gradients between them.
-//! `cargo run --release -p heetr-core --example kernel_probe -- [paper_batch=62] [small_batch=496] [reps=3]`
+//! `cargo run --release -p heetr-kernels --example kernel_probe -- [paper_batch=62] [small_batch=496] [reps=3]`
 
 use std::time::Instant;
 
 use burn::nn::conv::Conv2dConfig;
 use burn::nn::{BatchNormConfig, GroupNormConfig, PaddingConfig2d};
-use burn::tensor::{Distribution, Tensor};
-use heetr_core::{kernels, Device};
+use burn::tensor::{Device, Distribution, Tensor};
 
 /// One layer: its name, a closure running forward + backward, returning (output, grads).
 type Run = Box<dyn Fn(Tensor<4>) -> (Tensor<4>, Vec<Tensor<4>>)>;
@@ -21,7 +20,7 @@ fn conv(cin: usize, cout: usize, k: usize, s: usize, p: usize, image: bool, dev:
         .init(dev);
     Box::new(move |x| {
         let x = if image { x } else { x.require_grad() };
-        let y = kernels::conv2d(&c, x.clone());
+        let y = heetr_kernels::conv2d(&c, x.clone());
         let g = (y.clone() * y.clone()).sum().backward();
         let mut grads = vec![c.weight.grad(&g).unwrap()];
         if !image {
@@ -37,8 +36,8 @@ fn norm(c: usize, groups: Option<usize>, dev: &Device) -> Run {
     Box::new(move |x| {
         let x = x.require_grad();
         let y = match &gn {
-            Some(gn) => kernels::group_norm(gn, x.clone(), true),
-            None => kernels::batch_norm(&bn, x.clone(), true),
+            Some(gn) => heetr_kernels::group_norm(gn, x.clone(), true),
+            None => heetr_kernels::batch_norm(&bn, x.clone(), true),
         };
         let g = (y.clone() * y.clone()).sum().backward();
         (y, vec![x.grad(&g).unwrap()])
@@ -52,7 +51,7 @@ fn pool() -> Run {
         .init();
     Box::new(move |x| {
         let x = x.require_grad();
-        let y = kernels::max_pool2d(&p, x.clone());
+        let y = heetr_kernels::max_pool2d(&p, x.clone());
         let g = (y.clone() * y.clone()).sum().backward();
         (y, vec![x.grad(&g).unwrap()])
     })
@@ -63,7 +62,7 @@ fn max_diff(a: &Tensor<4>, b: &Tensor<4>) -> f32 {
 }
 
 fn main() {
-    heetr_core::kernels::retain_freed_memory();
+    heetr_kernels::retain_freed_memory();
     let arg = |i: usize, d: usize| std::env::args().nth(i).map_or(d, |s| s.parse().unwrap());
     let (pb, sb, reps) = (arg(1, 62), arg(2, 496), arg(3, 3));
     let dev = Device::flex().autodiff();
@@ -149,7 +148,7 @@ fn main() {
         let mut outs = Vec::new();
         for rep in 0..reps {
             for (i, on) in [false, true].into_iter().enumerate() {
-                kernels::set_kernels(on);
+                heetr_kernels::set_kernels(on);
                 let t0 = Instant::now();
                 let (y, grads) = run(x.clone());
                 for g in &grads {

@@ -11,8 +11,8 @@ use std::arch::x86_64::*;
 
 use rayon::prelude::*;
 
-use super::alloc::par_collect;
-use super::conv::{pad_into, taps, with_scratch, ConvShape};
+use crate::alloc::par_collect;
+use crate::conv_layout::{pad_into, taps, with_scratch, ConvShape};
 
 /// Output channels per register tile (rows, broadcast from the weight).
 const MR: usize = 6;
@@ -451,14 +451,14 @@ fn pack_pixels(src: &[f32], roff: &[usize], poff: &[usize], t0: usize, nt: usize
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
-    use crate::kernels::conv::tests::{rand, reference, SHAPES};
+    use crate::conv_layout::testing::{rand, reference, SHAPES};
 
     /// Shapes past every edge of the tiling: output channels not a multiple of `MR`, pixels not a
     /// multiple of `NR` or of a block, taps over several `KC` blocks (uneven), no padding, stride
     /// 2, 7x7, a single pixel, rows of 8 and of 19 pixels (the stride-1 runs).
-    const EDGES: [ConvShape; 5] = [
+    pub(crate) const EDGES: [ConvShape; 5] = [
         ConvShape {
             n: 3,
             c: 40,
@@ -550,11 +550,6 @@ mod tests {
                 (got - want).abs() < 1e-3 * want.abs().max(1.0),
                 "{s:?}: {got} vs {want}"
             );
-            // and element by element against the im2col path's GEMM
-            let (_, dw0) = crate::kernels::conv::backward_im2col(&x, &w, &dy, s, false, true);
-            for (a, b) in dw.iter().zip(dw0.unwrap()) {
-                assert!((a - b).abs() < 1e-3, "{s:?}: {a} vs {b}");
-            }
         }
     }
 

@@ -10,7 +10,7 @@
 
 use rayon::prelude::*;
 
-use super::alloc::par_collect;
+use crate::alloc::par_collect;
 
 /// f32 accumulator lanes: independent sums that LLVM turns into SIMD registers.
 const LANES: usize = 8;

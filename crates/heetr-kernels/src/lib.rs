@@ -1,21 +1,25 @@
-//! HEETR's CPU kernels for what the image encoder spends its time on: conv2d forward and both
-//! backward passes as batch-folded GEMMs ([`conv`]; on x86-64 with AVX2 an implicit GEMM that
-//! never builds the im2col matrix, [`conv_avx2`]), GroupNorm and BatchNorm fused with the ReLU
-//! that follows them, forward and backward ([`norm`]). They run behind burn's backend extension
-//! point ([`backend`]: a `Flex` forward, an `Autodiff<Flex>` forward with its own backward), on
-//! NCHW buffers (no layout conversion per call). Dropout masks come from the model's own
+//! heetr-kernels: HEETR's CPU kernels for what the image encoder spends its time on: conv2d
+//! forward and both backward passes as batch-folded GEMMs ([`conv`]; on x86-64 with AVX2 an
+//! implicit GEMM that never builds the im2col matrix, [`conv_avx2`]; the geometry both share,
+//! [`conv_layout`]), GroupNorm and BatchNorm fused with the ReLU that follows them, forward and
+//! backward ([`norm`]), max-pool ([`pool`]). They run behind burn's backend extension point
+//! ([`backend`]: a `Flex` forward, an `Autodiff<Flex>` forward with its own backward), on NCHW
+//! buffers (no layout conversion per call). Dropout masks come from the model's own
 //! counter-based stream ([`dropout`]), not from burn-flex's process-wide RNG.
 //!
-//! The model calls [`conv2d`], [`group_norm`], [`batch_norm`] and [`dropout()`]; each takes
-//! these kernels on a CPU (`flex`) f32 tensor while [`set_kernels`] leaves them on, and burn's
-//! own op otherwise (GPU devices, other dtypes, A/B benchmarks). Same maths, same parameters, same checkpoints:
-//! a burn release that is fast enough replaces them by deleting this module.
+//! The model (heetr-core) calls [`conv2d`], [`group_norm`], [`batch_norm`], [`max_pool2d`] and
+//! [`dropout()`] on any device; each takes these kernels on a CPU (`flex`) f32 tensor while
+//! [`set_kernels`] leaves them on, and burn's own op otherwise (GPU devices, other dtypes, A/B
+//! benchmarks). Same maths, same parameters, same checkpoints: a burn release that is fast
+//! enough replaces them by deleting this crate's calls. The crate knows nothing of the model's
+//! meaning: it sees layers and tensors.
 
 pub mod alloc;
 pub mod backend;
 pub mod conv;
 #[cfg(target_arch = "x86_64")]
 pub mod conv_avx2;
+pub mod conv_layout;
 pub mod dropout;
 pub mod norm;
 pub mod pool;
@@ -47,17 +51,18 @@ pub fn kernels_enabled() -> bool {
     KERNELS.load(Ordering::Relaxed)
 }
 
+/// An `HEETR_KERNELS` value other than `heetr` or `burn`.
+#[derive(Debug, thiserror::Error)]
+#[error("HEETR_KERNELS={0}: expected `heetr` (the default) or `burn`")]
+pub struct UnknownKernels(pub String);
+
 /// Applies `HEETR_KERNELS` (`heetr`, the default, or `burn`: burn's own ops, the A/B of the
 /// kernels) to [`set_kernels`]; any other value is an error naming the variable and its values.
-pub fn set_kernels_from_env() -> Result<(), String> {
+pub fn set_kernels_from_env() -> Result<(), UnknownKernels> {
     match std::env::var("HEETR_KERNELS").as_deref() {
         Err(_) | Ok("heetr") => set_kernels(true),
         Ok("burn") => set_kernels(false),
-        Ok(other) => {
-            return Err(format!(
-                "HEETR_KERNELS={other}: expected `heetr` (the default) or `burn`"
-            ))
-        }
+        Ok(other) => return Err(UnknownKernels(other.to_string())),
     }
     Ok(())
 }
@@ -70,7 +75,7 @@ fn serves<const D: usize>(x: &Tensor<D>) -> bool {
 }
 
 /// ReLU when `relu`: what follows a norm when no kernel fuses it.
-pub(crate) fn maybe_relu(x: Tensor<4>, relu: bool) -> Tensor<4> {
+pub fn maybe_relu(x: Tensor<4>, relu: bool) -> Tensor<4> {
     if relu {
         relu_op(x)
     } else {

@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::alloc::par_collect;
+use crate::alloc::par_collect;
 
 /// Output side of a pool over `len` with window `k`, `stride`, `pad` (floor mode).
 fn out_len(len: usize, k: usize, stride: usize, pad: usize) -> usize {

@@ -12,9 +12,10 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Backend, ExtensionType, Flex, TensorMetadata};
 use burn::tensor::{Shape, TensorData};
 
-use super::conv::{self, ConvShape};
-use super::norm::{self, NormStats};
-use super::pool;
+use crate::conv;
+use crate::conv_layout::ConvShape;
+use crate::norm::{self, NormStats};
+use crate::pool;
 use std::sync::Arc;
 
 /// A training-mode BatchNorm's output and the batch statistics its running averages take.
@@ -28,7 +29,7 @@ pub struct BatchNormOut<B: Backend> {
     pub var: FloatTensor<B>,
 }
 
-/// HEETR's CPU kernels (see the module docs of `kernels`).
+/// HEETR's CPU kernels (see the crate docs).
 #[backend_extension(Flex, Autodiff)]
 pub trait KernelOps: Backend {
     /// Square-kernel conv2d without bias, NCHW.
