@@ -29,7 +29,7 @@
 #          per cell), 50 eval episodes: a cluster job (`--launcher slurm --device cuda -- --gpus 1 ...`
 #          with a heetr built `--features cuda`, docs/TRAINING.md "GPUs").
 # --tasks (target tasks, e.g. door-lock-v3), --pretrain-steps and --cell-steps override the budget's;
-# --device (default cpu: cpu, cuda[:N], wgpu[:N]) is where every training and eval policy runs.
+# --device (default cpu: cpu, cuda[:N], wgpu[:N], vulkan[:N]) is where every training and eval policy runs.
 # --md-doses 135 adds the dose response: per N one more HEETR pretraining on N of the MD videos
 # (`filter.max_episodes = N`: round-robin over the MD tasks, so every task keeps some), the same
 # steps and MS data, and its method "HEETR (MD N)" in every cell, paired with HEETR and with

@@ -36,7 +36,7 @@
 # --tasks picks a subset (canonical names: Lift Stack Door PickPlaceCan PickPlaceMilk
 # PickPlaceBread PickPlaceCereal NutAssemblySquare NutAssemblyRound); --episodes overrides the
 # budget's eval episodes per seed; --device (default cpu) is where training and the eval policy
-# run: cpu, cuda[:N], wgpu[:N] (the GPU ones need a heetr built with that cargo feature).
+# run: cpu, cuda[:N], wgpu[:N], vulkan[:N] (the GPU ones need a heetr built with that cargo feature).
 # Rerunning is idempotent: finished cells are skipped, failed ones rerun (`heetr sweep status`).
 # With --launcher slurm the script returns once everything is submitted (nothing has to stay
 # running); run it again with --table-only when `heetr sweep status DIR/robosuite_table.toml`

@@ -17,10 +17,11 @@ heetr_binary() {
   PY=${HEETR_PYTHON:-$ROOT/.venv/bin/python}
 }
 
-# check_device NAME: cpu, cuda[:N] or wgpu[:N] (heetr checks again that it was built for it).
+# check_device NAME: cpu, cuda[:N], wgpu[:N] or vulkan[:N] (heetr checks again that it was
+# built for it).
 check_device() {
-  [[ $1 =~ ^(cpu|cuda|wgpu)(:[0-9]+)?$ ]] || {
-    echo "$(basename "$0"): --device must be cpu, cuda[:N] or wgpu[:N] (got '$1')" >&2
+  [[ $1 =~ ^(cpu|(cuda|wgpu|vulkan)(:[0-9]+)?)$ ]] || {
+    echo "$(basename "$0"): --device must be cpu, cuda[:N], wgpu[:N] or vulkan[:N] (got '$1')" >&2
     exit 2
   }
 }

@@ -68,7 +68,8 @@ pub struct EvalArgs {
     /// Parallel env servers.
     #[arg(long, default_value_t = 1)]
     pub workers: usize,
-    /// Where the policy runs: cpu, or cuda[:N] / wgpu[:N] in a heetr built with that feature.
+    /// Where the policy runs: cpu, or cuda[:N] / wgpu[:N] / vulkan[:N] in a heetr built with that
+    /// feature (docs/TRAINING.md, "GPUs").
     #[arg(long, default_value = "cpu")]
     pub device: String,
     /// Write GIFs (goal beside the camera view) of the first N episodes of each group.

@@ -1,6 +1,7 @@
 //! `heetr`: the thin command-line edge. Parsing, progress bars and wiring live here; the work lives
 //! in the library crates.
 
+mod bench;
 mod collect;
 mod data;
 mod eval;
@@ -46,6 +47,8 @@ enum Cmd {
     Pretrain(train::TrainArgs),
     /// Fine-tune a pretrained checkpoint (--init) on a target dataset with frozen groups.
     Finetune(train::FinetuneArgs),
+    /// Time the model's training and policy steps on a device (random inputs; JSON lines).
+    Bench(bench::BenchArgs),
     /// Run a grid of pretrainings and fine-tune + eval cells (local or Slurm), idempotently.
     #[command(subcommand)]
     Sweep(sweep::SweepCmd),
@@ -72,6 +75,7 @@ fn main() {
         Cmd::Pretrain(args) => train::pretrain(args),
         Cmd::Finetune(args) => train::finetune(args),
         Cmd::Sweep(cmd) => sweep::run(cmd),
+        Cmd::Bench(args) => bench::run(args),
     };
     if let Err(err) = result {
         // One clear message, no backtrace: user mistakes are not crashes.

@@ -1,6 +1,8 @@
 //! heetr-core: the HEETR model (paper section 2), its losses, parameter groups, save/load and a
 //! cached evaluation [`Policy`]. Built on burn 0.22.1; the backend is chosen by the [`Device`]
-//! (`Device::flex()` on CPU, `.autodiff()` for training; `wgpu`/`cuda` behind cargo features).
+//! (`Device::flex()` on CPU, `.autodiff()` for training; `wgpu`/`vulkan`/`cuda` behind cargo
+//! features, [`device()`] parses the names). The convolutions, norms, pool and dropout call
+//! heetr-kernels, which serve CPU tensors and hand every other device to burn's ops.
 //! It knows nothing of episode file formats or of Python: callers fill a [`ModelInput`] from
 //! plain host buffers (images stay `u8` until the encoder).
 //!
@@ -20,18 +22,22 @@
 //! pol.reset(&[goal_img])?; let a = pol.act(&[frame], Some(&proprio))?;
 //! ```
 //!
-//! Module map: [`config`] (serde config, PLEX defaults), [`input`] (batch layout), [`encoder`]
-//! (crop + ResNet-18/small trunk + spatial softmax), [`transformer`] (GPT blocks), [`model`]
-//! (token layout, placeholders, heads), [`loss`], [`groups`] (freezing), [`train`] (AdamW step),
-//! [`clip`] (global-norm clipping), [`checkpoint`], [`policy`], [`error`].
+//! Module map: [`config`] (serde config, PLEX defaults), [`device`] (device names), [`input`]
+//! (batch layout), [`encoder`] (crop + ResNet-18/small trunk + spatial softmax), [`transformer`]
+//! (GPT blocks), [`model`] (token layout, placeholders, heads), [`loss`], [`groups`] (freezing),
+//! [`train`] (AdamW step), [`clip`] (global-norm clipping), [`checkpoint`], [`policy`],
+//! [`bench`] (step times on a device), [`error`].
 //!
 //! Train/eval semantics: `forward(.., train = true)` uses random crops, dropout and BatchNorm
 //! batch statistics (dropout and batch statistics also need an autodiff device and an unfrozen
 //! layer, burn's rule); `train = false` uses centre crops, no dropout and running statistics.
 //! Freezing a group ([`Heetr::set_trainable`]) only stops its gradients: BatchNorm statistics
-//! keep updating in training, as in PLEX. GPU backends are the optional `wgpu` / `cuda` features
-//! (not built or tested here); the model code is device-agnostic.
+//! keep updating in training, as in PLEX. GPU backends are the optional `wgpu` / `vulkan` / `cuda`
+//! features; the model code is device-agnostic. `tests/gpu_backend.rs` (`--features vulkan`, on
+//! Mesa's software Vulkan device: scripts/test_gpu_backend.sh) checks a GPU backend against the
+//! CPU; no real GPU has run it (docs/TRAINING.md, "GPUs").
 
+pub mod bench;
 pub mod checkpoint;
 pub mod clip;
 pub mod config;

@@ -180,8 +180,8 @@ pub struct TrainConfig {
     pub prefetch: usize,
     /// Decoded-episode cache, bytes, shared out among the datasets by size. Default 4 GiB.
     pub cache_bytes: u64,
-    /// Where the model trains: `cpu` (default), or `cuda`, `cuda:N`, `wgpu`, `wgpu:N` in a heetr
-    /// built with that cargo feature (docs/TRAINING.md).
+    /// Where the model trains: `cpu` (default), or `cuda[:N]`, `wgpu[:N]`, `vulkan[:N]` in a
+    /// heetr built with that cargo feature (docs/TRAINING.md, "GPUs").
     pub device: String,
     /// With `freeze.encoder = true`: encode every frame and goal image of the datasets once, in
     /// inference mode, before the first step, and train on the cached embeddings (no effect
