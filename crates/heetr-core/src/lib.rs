@@ -35,7 +35,7 @@
 //! keep updating in training, as in PLEX. GPU backends are the optional `wgpu` / `vulkan` / `cuda`
 //! features; the model code is device-agnostic. `tests/gpu_backend.rs` (`--features vulkan`, on
 //! Mesa's software Vulkan device: scripts/test_gpu_backend.sh) checks a GPU backend against the
-//! CPU; no real GPU has run it (docs/TRAINING.md, "GPUs").
+//! CPU; it has not yet run, on lavapipe or on a GPU (docs/TRAINING.md, "GPUs").
 
 pub mod bench;
 pub mod checkpoint;
