@@ -1,6 +1,7 @@
 //! `heetr`: the thin command-line edge. Parsing, progress bars and wiring live here; the work lives
 //! in the library crates.
 
+mod bench;
 mod collect;
 mod data;
 mod eval;
@@ -46,15 +47,17 @@ enum Cmd {
     Pretrain(train::TrainArgs),
     /// Fine-tune a pretrained checkpoint (--init) on a target dataset with frozen groups.
     Finetune(train::FinetuneArgs),
+    /// Time the model's training and policy steps on a device (random inputs; JSON lines).
+    Bench(bench::BenchArgs),
     /// Run a grid of pretrainings and fine-tune + eval cells (local or Slurm), idempotently.
     #[command(subcommand)]
     Sweep(sweep::SweepCmd),
 }
 
 fn main() {
-    heetr_core::kernels::retain_freed_memory();
+    heetr_kernels::retain_freed_memory();
     // HEETR_KERNELS=burn: burn's own ops instead of HEETR's CPU kernels (an A/B of the kernels).
-    if let Err(e) = heetr_core::kernels::set_kernels_from_env() {
+    if let Err(e) = heetr_kernels::set_kernels_from_env() {
         eprintln!("error: {e}");
         std::process::exit(2);
     }
@@ -72,6 +75,7 @@ fn main() {
         Cmd::Pretrain(args) => train::pretrain(args),
         Cmd::Finetune(args) => train::finetune(args),
         Cmd::Sweep(cmd) => sweep::run(cmd),
+        Cmd::Bench(args) => bench::run(args),
     };
     if let Err(err) = result {
         // One clear message, no backtrace: user mistakes are not crashes.
