@@ -90,7 +90,7 @@ fn paper_budget_spec_and_an_empty_table() {
     let o = script(&["--device", "tpu", "--table-only"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
-        text(&o).contains("--device must be cpu, cuda[:N] or wgpu[:N]"),
+        text(&o).contains("--device must be cpu, cuda[:N], wgpu[:N] or vulkan[:N]"),
         "{}",
         text(&o)
     );
