@@ -170,11 +170,12 @@ fn local_run_is_idempotent_and_reports_failures_with_their_log() {
     assert!(ok, "{out}");
     let csv = std::fs::read_to_string(s.dir.path().join("out/figure2.csv")).unwrap();
     let header = "task,demos,method,label,mean,std,n,seeds,missing_seeds,\
-                  action_mse_mean,action_mse_std,zero_action_mse\n";
+                  action_mse_mean,action_mse_std,zero_action_mse,\
+                  best_of_n_mean,best_of_n_std,best_of_n_checkpoints\n";
     assert!(csv.starts_with(header), "{csv}");
     // The stand-in evals report no action MSE: those columns stay empty.
     assert!(
-        csv.contains("box-close-v3,5,heetr,\"HEETR\",0.4000,0.2828,2,0 1,,,,\n"),
+        csv.contains("box-close-v3,5,heetr,\"HEETR\",0.4000,0.2828,2,0 1,,,,,,,\n"),
         "{csv}"
     );
     let json: serde_json::Value =

@@ -328,46 +328,34 @@ pub fn checkpoint_groups(
     paths: &[PathBuf],
     choice: CheckpointChoice,
 ) -> Result<Vec<(String, PolicySpec)>> {
+    // Names label table rows and video files: when file names repeat (runs/s0/ckpt,
+    // runs/s1/ckpt), use the whole paths.
+    let short: Vec<String> = paths
+        .iter()
+        .map(|p| {
+            p.file_name()
+                .map(|n| n.to_string_lossy().to_string())
+                .unwrap_or_else(|| p.display().to_string())
+        })
+        .collect();
+    let unique = short.iter().collect::<std::collections::HashSet<_>>().len() == short.len();
     let mut groups = Vec::new();
-    for p in paths {
-        let name = p
-            .file_name()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_else(|| p.display().to_string());
+    for (p, name) in paths.iter().zip(short) {
+        let name = if unique {
+            name
+        } else {
+            p.display().to_string()
+        };
         let refs = match choice {
             CheckpointChoice::Every => every_checkpoint(p)?,
             c => vec![resolve_checkpoint(p, c == CheckpointChoice::BestVal)?],
         };
         for c in refs {
-            groups.push((name.clone(), PolicySpec::Checkpoint(Box::new(c))));
-        }
-    }
-    // Names label table rows and video files: when file names repeat (runs/s0/ckpt,
-    // runs/s1/ckpt), use the whole paths.
-    let mut names: Vec<&String> = groups.iter().map(|(n, _)| n).collect();
-    names.dedup();
-    let runs = names.len();
-    names.sort();
-    names.dedup();
-    if names.len() < runs {
-        let mut i = 0;
-        for p in paths {
-            let n = match choice {
-                CheckpointChoice::Every => heetr_core::checkpoint::step_checkpoints(p).len(),
-                _ => 1,
+            let label = match choice {
+                CheckpointChoice::Every => format!("{name}@{}", c.label),
+                _ => name.clone(),
             };
-            for (name, _) in &mut groups[i..i + n] {
-                *name = p.display().to_string();
-            }
-            i += n;
-        }
-    }
-    for (name, policy) in &mut groups {
-        if let PolicySpec::Checkpoint(c) = policy {
-            if choice == CheckpointChoice::Every {
-                name.push('@');
-                name.push_str(&c.label);
-            }
+            groups.push((label, PolicySpec::Checkpoint(Box::new(c))));
         }
     }
     Ok(groups)
