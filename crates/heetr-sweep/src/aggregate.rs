@@ -88,7 +88,14 @@ fn step_groups(v: &serde_json::Value) -> Option<Vec<&serde_json::Value>> {
 /// The group that is a cell's own number: the final checkpoint (the newest step where every
 /// kept checkpoint was evaluated), else the report's only group.
 pub(crate) fn final_group(v: &serde_json::Value) -> &serde_json::Value {
-    match step_groups(v) {
+    final_of(v, step_groups(v).as_deref())
+}
+
+fn final_of<'a>(
+    v: &'a serde_json::Value,
+    steps: Option<&[&'a serde_json::Value]>,
+) -> &'a serde_json::Value {
+    match steps {
         Some(g) => g[g.len() - 1],
         None => &v["groups"][0],
     }
@@ -120,14 +127,14 @@ fn cell_rate(job: &Job) -> Result<Option<CellResult>> {
 /// What a cell's report says: its final checkpoint's numbers, and best-of-N where every kept
 /// checkpoint was evaluated.
 fn cell_of(v: &serde_json::Value, p: &Path) -> Result<CellResult> {
-    let g = final_group(v);
+    let steps = step_groups(v);
+    let g = final_of(v, steps.as_deref());
     let rate = g["success_rate"]
         .as_f64()
         .ok_or_else(|| SweepError::Parse {
             path: p.to_path_buf(),
             msg: "no success_rate in its final group".into(),
         })?;
-    let steps = step_groups(v);
     let label = match steps {
         Some(_) => "final".to_string(),
         None => g["checkpoint_label"]
