@@ -3,7 +3,8 @@
 #
 #   scripts/figure2.sh [--budget tiny|cpu|paper] [--launcher local|slurm] [--seeds N] [--out DIR]
 #                      [--tasks T1,T2] [--pretrain-steps N] [--cell-steps N] [--device D]
-#                      [--md-doses N1,N2] [-j K] [--plot-only] [-- EXTRA `heetr sweep run` FLAGS]
+#                      [--md-doses N1,N2] [--pretrain-seeds N] [-j K] [--plot-only]
+#                      [-- EXTRA `heetr sweep run` FLAGS]
 #
 # Steps: collect (reused when already there) -> write DIR/figure2.toml (the sweep spec) ->
 # `heetr sweep run` (pretrain HEETR = MD video p=0.3 + MS p=0.7, and HEETR (no video) = MS only;
@@ -34,6 +35,10 @@
 # (`filter.max_episodes = N`: round-robin over the MD tasks, so every task keeps some), the same
 # steps and MS data, and its method "HEETR (MD N)" in every cell, paired with HEETR and with
 # HEETR (no video) (0 MD videos).
+# --pretrain-seeds N (default 1) runs every pretraining N times (train.seed 0..N-1) and every
+# pretrained method's cells once per draw, so the seeds sample the pretraining too and the paired
+# intervals resample the draws (docs/RESULTS.md: one draw moved door-lock by ~40 pp); N x the
+# pretraining and pretrained-cell time.
 # Rerunning is idempotent: finished cells are skipped, failed ones rerun (`heetr sweep status`).
 # With --launcher slurm the script returns once everything is submitted (nothing has to stay
 # running); run it again with --plot-only when `heetr sweep status DIR/figure2.toml` shows done.
@@ -42,10 +47,10 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
 BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR="" PLOT_ONLY=0 EXTRA=()
-TASKS_OPT="" PRE_OPT="" CELL_OPT="" DEVICE=cpu DOSES=""
+TASKS_OPT="" PRE_OPT="" CELL_OPT="" DEVICE=cpu DOSES="" PSEEDS=1
 while [ $# -gt 0 ]; do
   case "$1" in
-    --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--pretrain-steps|--cell-steps|--device|--md-doses)
+    --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--pretrain-steps|--cell-steps|--device|--md-doses|--pretrain-seeds)
       [ $# -ge 2 ] || { echo "figure2.sh: $1 needs a value" >&2; exit 2; } ;;
   esac
   case "$1" in
@@ -55,13 +60,14 @@ while [ $# -gt 0 ]; do
     --cell-steps) CELL_OPT=$2; shift 2 ;;
     --device) DEVICE=$2; shift 2 ;;
     --md-doses) DOSES=${2//,/ }; shift 2 ;;
+    --pretrain-seeds) PSEEDS=$2; shift 2 ;;
     --launcher) LAUNCHER=$2; shift 2 ;;
     --seeds) SEEDS=$2; shift 2 ;;
     --out) OUT=$2; shift 2 ;;
     -j|--parallel) PAR=$2; shift 2 ;;
     --plot-only) PLOT_ONLY=1; shift ;;
     --) shift; EXTRA=("$@"); break ;;
-    -h|--help) sed -n 2,30p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,45p "$0"; exit 0 ;;
     *) echo "figure2.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -69,8 +75,8 @@ case "$BUDGET" in tiny|cpu|paper) ;; *) echo "figure2.sh: --budget must be tiny,
 case "$LAUNCHER" in local|slurm) ;; *) echo "figure2.sh: --launcher must be local or slurm" >&2; exit 2 ;; esac
 source "$ROOT/scripts/lib/common.sh"
 check_device "$DEVICE"
-for v in "$PRE_OPT" "$CELL_OPT" "$SEEDS" $DOSES; do
-  [[ -z $v || $v =~ ^[1-9][0-9]*$ ]] || { echo "figure2.sh: steps and --seeds must be positive integers (got '$v')" >&2; exit 2; }
+for v in "$PRE_OPT" "$CELL_OPT" "$SEEDS" "$PSEEDS" $DOSES; do
+  [[ -z $v || $v =~ ^[1-9][0-9]*$ ]] || { echo "figure2.sh: steps, --seeds, --pretrain-seeds and --md-doses must be positive integers (got '$v')" >&2; exit 2; }
 done
 OUT=${OUT:-runs/figure2-$BUDGET}
 heetr_binary "$BUDGET"
@@ -115,6 +121,8 @@ PAR=${PAR:-1}
 PRE_STEPS=${PRE_OPT:-$PRE_STEPS}; CELL_STEPS=${CELL_OPT:-$CELL_STEPS}
 STEPSET="\"train.device=$DEVICE\"${STEPSET:+, $STEPSET}"
 SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))
+PSEEDLIST=""
+[ "$PSEEDS" = 1 ] || PSEEDLIST=$(seq -s ', ' 0 $((PSEEDS - 1)))
 if [ -n "$DOSES" ]; then
   [[ $PRETRAINS == *no-video* ]] || { echo "figure2.sh: --md-doses needs a budget with HEETR (no video) (cpu or paper)" >&2; exit 2; }
   for n in $DOSES; do PRETRAINS="$PRETRAINS heetr-md$n"; METHODS="$METHODS, \"heetr-md$n\""; done
@@ -215,7 +223,8 @@ EOF
 tasks = [$TASKS]
 demos = [$DEMOS]
 seeds = [$SEEDLIST]
-methods = [$METHODS]
+methods = [$METHODS]${PSEEDLIST:+
+pretrain_seeds = [$PSEEDLIST]}
 
 [cell]
 set = ['datasets.0.filter.tasks=["{task}"]', "datasets.0.filter.shortest={demos}", "train.seed={seed}"]

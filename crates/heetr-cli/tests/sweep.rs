@@ -171,11 +171,11 @@ fn local_run_is_idempotent_and_reports_failures_with_their_log() {
     let csv = std::fs::read_to_string(s.dir.path().join("out/figure2.csv")).unwrap();
     let header = "task,demos,method,label,mean,std,n,seeds,missing_seeds,\
                   action_mse_mean,action_mse_std,zero_action_mse,\
-                  best_of_n_mean,best_of_n_std,best_of_n_checkpoints\n";
+                  best_of_n_mean,best_of_n_std,best_of_n_checkpoints,pretrain_seeds\n";
     assert!(csv.starts_with(header), "{csv}");
     // The stand-in evals report no action MSE: those columns stay empty.
     assert!(
-        csv.contains("box-close-v3,5,heetr,\"HEETR\",0.4000,0.2828,2,0 1,,,,,,,\n"),
+        csv.contains("box-close-v3,5,heetr,\"HEETR\",0.4000,0.2828,2,0 1,,,,,,,,\n"),
         "{csv}"
     );
     let json: serde_json::Value =
@@ -349,4 +349,52 @@ fn slurm_submit_records_task_ids_and_never_submits_a_queued_job_twice() {
         "{out}"
     );
     assert_eq!(calls(), 4);
+}
+
+#[test]
+fn pretraining_draws_run_once_each_and_their_cells_aggregate_as_runs() {
+    let s = Sweep::new();
+    let text = std::fs::read_to_string(s.spec())
+        .unwrap()
+        .replace("seeds = [0, 1]", "seeds = [0, 1]\npretrain_seeds = [0, 1]")
+        .replace(
+            "tasks = [\"door-lock-v3\", \"box-close-v3\"]",
+            "tasks = [\"door-lock-v3\"]",
+        );
+    std::fs::write(s.spec(), text).unwrap();
+    let spec = spec_arg(&s);
+    let (ok, out) = s.heetr(&["sweep", "run", &spec, "-j", "2"], None);
+    // 2 pretrainings, 2 scratch cells (no draw), 2 draws x 2 seeds of HEETR
+    assert!(ok && out.contains("8 ran, 0 skipped"), "{out}");
+    let calls = s.calls();
+    let pre: Vec<&String> = calls
+        .iter()
+        .filter(|c| c.starts_with("pretrain --config pre.toml"))
+        .collect();
+    assert_eq!(pre.len(), 2, "{calls:?}");
+    assert!(pre
+        .iter()
+        .any(|c| c.ends_with("--set train.seed=1") && c.contains("pretrain/heetr.p1/run")));
+    let ft = calls
+        .iter()
+        .find(|c| c.starts_with("finetune") && c.contains("cells/heetr.door-lock-v3.d5.p1.s0/run"))
+        .expect("the draw-1 seed-0 cell");
+    assert!(
+        ft.contains("--init ") && ft.contains("pretrain/heetr.p1/run"),
+        "{ft}"
+    );
+    let (ok, out) = s.heetr(&["sweep", "aggregate", &spec], None);
+    assert!(ok, "{out}");
+    let csv = std::fs::read_to_string(s.dir.path().join("out/figure2.csv")).unwrap();
+    // rates 0.2 / 0.6 for seeds 0 / 1 in both draws: mean 0.4, std of [.2 .6 .2 .6] 0.2309
+    assert!(
+        csv.contains("door-lock-v3,5,heetr,\"HEETR\",0.4000,0.2309,4,0 1 0 1,,,,,,,,0 0 1 1\n"),
+        "{csv}"
+    );
+    assert!(
+        csv.contains("door-lock-v3,5,scratch,\"scratch\",0.4000,0.2828,2,0 1,,,,,,,,\n"),
+        "{csv}"
+    );
+    let md = std::fs::read_to_string(s.dir.path().join("out/figure2.md")).unwrap();
+    assert!(md.contains("40.0 +- 23.1 (4 runs, 2 pretrainings)"), "{md}");
 }

@@ -24,6 +24,9 @@ pub struct Point {
     pub std: Option<f64>,
     pub n: usize,
     pub seeds: Vec<u64>,
+    /// Per finished run, beside `seeds`: the pretraining draw it fine-tuned from (empty without
+    /// `grid.pretrain_seeds`). A run is one (draw, seed).
+    pub pretrain_seeds: Vec<u64>,
     pub rates: Vec<f64>,
     /// Seeds in the grid whose cell has no results yet.
     pub missing: Vec<u64>,
@@ -184,6 +187,7 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                     std: None,
                     n: 0,
                     seeds: vec![],
+                    pretrain_seeds: vec![],
                     rates: vec![],
                     missing: vec![],
                     action_mse: vec![],
@@ -202,6 +206,7 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                         demos: d,
                         method,
                         seed,
+                        pretrain_seed,
                         ..
                     } = &j.kind
                     {
@@ -209,6 +214,7 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                             match cell_rate(j)? {
                                 Some(c) => {
                                     p.seeds.push(*seed);
+                                    p.pretrain_seeds.extend(*pretrain_seed);
                                     p.rates.push(c.rate);
                                     p.action_mse.extend(c.action_mse);
                                     zero.extend(c.zero_action_mse);
@@ -312,14 +318,24 @@ fn table(
     md
 }
 
-/// Success rate in % (mean +- sample std over seeds) and how many seeds that is.
+/// Success rate in % (mean +- sample std over seeds) and how many seeds that is; with
+/// pretraining draws, over runs (draw x seed), and how many draws they came from.
 fn success_cell(p: &Point) -> String {
     let total = p.n + p.missing.len();
-    let seeds = match (p.n, p.missing.len()) {
-        (1, 0) => "1 seed".to_string(),
-        (n, 0) => format!("{n} seeds"),
-        (n, _) => format!("{n} of {total} seed{}", if total == 1 { "" } else { "s" }),
+    let unit = if p.pretrain_seeds.is_empty() {
+        "seed"
+    } else {
+        "run"
     };
+    let mut seeds = match (p.n, p.missing.len()) {
+        (1, 0) => format!("1 {unit}"),
+        (n, 0) => format!("{n} {unit}s"),
+        (n, _) => format!("{n} of {total} {unit}{}", if total == 1 { "" } else { "s" }),
+    };
+    let draws: std::collections::BTreeSet<u64> = p.pretrain_seeds.iter().copied().collect();
+    if !draws.is_empty() {
+        seeds.push_str(&format!(", {} pretrainings", draws.len()));
+    }
     match (p.mean, p.std) {
         (Some(m), Some(s)) => format!("{} +- {} ({seeds})", pct(m), pct(s)),
         _ => format!("- ({seeds})"),
@@ -400,7 +416,7 @@ pub fn markdown(fig: &Figure) -> String {
 /// Writes `<dir>/<name>.csv`, `.json`, `.md` and the figure `.png`; returns their paths.
 pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
     let mut csv = String::from(
-        "task,demos,method,label,mean,std,n,seeds,missing_seeds,action_mse_mean,action_mse_std,zero_action_mse,best_of_n_mean,best_of_n_std,best_of_n_checkpoints\n",
+        "task,demos,method,label,mean,std,n,seeds,missing_seeds,action_mse_mean,action_mse_std,zero_action_mse,best_of_n_mean,best_of_n_std,best_of_n_checkpoints,pretrain_seeds\n",
     );
     for p in &fig.points {
         let join = |v: &[u64]| {
@@ -410,7 +426,7 @@ pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
                 .join(" ")
         };
         csv.push_str(&format!(
-            "{},{},{},\"{}\",{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},\"{}\",{},{},{},{},{},{},{},{},{},{},{},{}\n",
             p.task,
             p.demos,
             p.method,
@@ -426,7 +442,8 @@ pub fn write(fig: &Figure, dir: &Path) -> Result<Vec<PathBuf>> {
             fmt(p.best_of_n_mean),
             fmt(p.best_of_n_std),
             p.best_of_n_checkpoints
-                .map_or(String::new(), |n| n.to_string())
+                .map_or(String::new(), |n| n.to_string()),
+            join(&p.pretrain_seeds),
         ));
     }
     let paths: Vec<PathBuf> = ["csv", "json", "md", "png"]
@@ -464,6 +481,7 @@ mod tests {
             std,
             n: rates.len(),
             seeds: (0..rates.len() as u64).collect(),
+            pretrain_seeds: vec![],
             rates: rates.to_vec(),
             missing: missing.to_vec(),
             action_mse: vec![],

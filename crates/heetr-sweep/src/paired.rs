@@ -1,11 +1,15 @@
 //! Paired comparisons of two methods: the same starts, the same training seeds, the difference
 //! of their success rates with an interval, per task x demos and pooled over tasks.
 //!
-//! The unit is one eval start of one training seed: (seed, variation) of a cell, present in both
-//! methods' results. The interval is a two-level bootstrap (resample seeds within each task x
-//! demos stratum, then starts within each drawn seed), so it carries the spread between training
-//! seeds and not only between starts; the exact McNemar test (a two-sided sign test on the
-//! discordant pairs) is beside it, which treats units as independent and so is the looser guard.
+//! The unit is one eval start of one run: (seed, variation) of a cell, present in both methods'
+//! results; with `grid.pretrain_seeds` a run is (pretraining draw, seed), and two cells pair when
+//! their draws match (a method trained from scratch, without draws, pairs with every draw). The
+//! interval is a bootstrap over the levels the runs were drawn at: the pretraining draws (once per
+//! resample for every stratum, since one pretraining serves every task and demo count), then the
+//! seeds within each task x demos stratum and draw, then the starts within each drawn seed. So it
+//! carries the spread between pretrainings and training seeds and not only between starts; the
+//! exact McNemar test (a two-sided sign test on the discordant pairs) is beside it, which treats
+//! units as independent and so is the looser guard.
 
 use std::collections::BTreeMap;
 
@@ -27,9 +31,11 @@ const BOOTSTRAP_SEED: u64 = 0;
 pub struct PairedRow {
     pub task: Option<String>,
     pub demos: Option<u32>,
-    /// Paired units (seed x start) and the training seeds they come from.
+    /// Paired units (run x start), the runs (draw x seed) they come from, and the pretraining
+    /// draws among those (0 without `grid.pretrain_seeds`).
     pub units: usize,
     pub seeds: usize,
+    pub pretrainings: usize,
     pub a_successes: usize,
     pub b_successes: usize,
     /// Discordant units: only a succeeded / only b succeeded.
@@ -52,11 +58,14 @@ pub struct Comparison {
     pub rows: Vec<PairedRow>,
 }
 
-/// Per training seed: (a succeeded, b succeeded) for each start both evaluated.
-type Stratum = BTreeMap<u64, Vec<(bool, bool)>>;
+/// A run: (pretraining draw, training seed); no draw without `grid.pretrain_seeds`.
+type Run = (Option<u64>, u64);
 
-/// Each evaluated cell's variation -> success, keyed by (task, demos, method, seed).
-type Cells<'a> = BTreeMap<(&'a str, u32, &'a str, u64), BTreeMap<u64, bool>>;
+/// Per run: (a succeeded, b succeeded) for each start both evaluated.
+type Stratum = BTreeMap<Run, Vec<(bool, bool)>>;
+
+/// Each evaluated cell's variation -> success, keyed by (task, demos, method, draw, seed).
+type Cells<'a> = BTreeMap<(&'a str, u32, &'a str, Option<u64>, u64), BTreeMap<u64, bool>>;
 
 /// The spec's `paired` comparisons over the cells that have results.
 pub fn compare_all(spec: &Spec, jobs: &[Job]) -> Result<Vec<Comparison>> {
@@ -76,11 +85,19 @@ pub fn compare_all(spec: &Spec, jobs: &[Job]) -> Result<Vec<Comparison>> {
                 demos,
                 method,
                 seed,
+                pretrain_seed,
                 ..
             } = &j.kind
             {
                 if let Some(eps) = episodes(j)? {
-                    cells.insert((task.as_str(), *demos, method.as_str(), *seed), eps);
+                    let key = (
+                        task.as_str(),
+                        *demos,
+                        method.as_str(),
+                        *pretrain_seed,
+                        *seed,
+                    );
+                    cells.insert(key, eps);
                 }
             }
         }
@@ -138,11 +155,16 @@ fn row(
         .collect();
     let count = |f: &dyn Fn(&(bool, bool)) -> bool| units.iter().filter(|u| f(u)).count();
     let (a_only, b_only) = (count(&|u| u.0 && !u.1), count(&|u| !u.0 && u.1));
+    let draws: std::collections::BTreeSet<u64> = group
+        .iter()
+        .flat_map(|s| s.keys().filter_map(|r| r.0))
+        .collect();
     PairedRow {
         task,
         demos,
         units: units.len(),
         seeds: group.iter().map(|s| s.len()).sum(),
+        pretrainings: draws.len(),
         a_successes: count(&|u| u.0),
         b_successes: count(&|u| u.1),
         a_only,
@@ -157,31 +179,55 @@ fn row(
     }
 }
 
-/// Percentile interval of the pooled difference: per resample, each stratum draws its seeds
-/// with replacement and each drawn seed its starts with replacement.
+/// Percentile interval of the pooled difference: per resample, the pretraining draws are drawn
+/// with replacement (the same draws for every stratum; skipped with one draw, so the runs without
+/// draws resample as before), then in each stratum each drawn draw's seeds with replacement, and
+/// each drawn seed's starts with replacement.
 fn bootstrap(group: &[&Stratum], rng: &mut impl Rng) -> (f64, f64) {
-    let strata: Vec<Vec<&Vec<(bool, bool)>>> = group
+    // per stratum, per draw: its seeds' units
+    type ByDraw<'a> = BTreeMap<Option<u64>, Vec<&'a Vec<(bool, bool)>>>;
+    let strata: Vec<ByDraw> = group
         .iter()
-        .map(|s| s.values().filter(|v| !v.is_empty()).collect())
-        .filter(|v: &Vec<_>| !v.is_empty())
+        .map(|s| {
+            let mut by = ByDraw::new();
+            for ((draw, _), units) in s.iter().filter(|(_, v)| !v.is_empty()) {
+                by.entry(*draw).or_default().push(units);
+            }
+            by
+        })
+        .filter(|by| !by.is_empty())
+        .collect();
+    let draws: Vec<Option<u64>> = strata
+        .iter()
+        .flat_map(|by| by.keys().copied())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
         .collect();
     if strata.is_empty() {
         return (0.0, 0.0);
     }
     let mut diffs = Vec::with_capacity(RESAMPLES);
+    let mut drawn = draws.clone();
     for _ in 0..RESAMPLES {
+        if draws.len() > 1 {
+            for d in drawn.iter_mut() {
+                *d = draws[rng.gen_range(0..draws.len())];
+            }
+        }
         let (mut sum, mut n) = (0i64, 0usize);
-        for seeds in &strata {
-            for _ in 0..seeds.len() {
-                let starts = seeds[rng.gen_range(0..seeds.len())];
-                for _ in 0..starts.len() {
-                    let (a, b) = starts[rng.gen_range(0..starts.len())];
-                    sum += a as i64 - b as i64;
-                    n += 1;
+        for by in &strata {
+            for seeds in drawn.iter().filter_map(|d| by.get(d)) {
+                for _ in 0..seeds.len() {
+                    let starts = seeds[rng.gen_range(0..seeds.len())];
+                    for _ in 0..starts.len() {
+                        let (a, b) = starts[rng.gen_range(0..starts.len())];
+                        sum += a as i64 - b as i64;
+                        n += 1;
+                    }
                 }
             }
         }
-        diffs.push(sum as f64 / n as f64);
+        diffs.push(sum as f64 / n.max(1) as f64);
     }
     diffs.sort_by(f64::total_cmp);
     let at = |q: f64| diffs[((q * RESAMPLES as f64) as usize).min(RESAMPLES - 1)];
@@ -204,19 +250,29 @@ pub fn mcnemar_exact(n01: usize, n10: usize) -> f64 {
     (2.0 * tail).min(1.0)
 }
 
-/// Per seed, the starts both methods' cells of (task, demos) evaluated, matched by variation.
+/// Per run, the starts both methods' cells of (task, demos) evaluated, matched by variation.
+/// Cells pair on the same seed and the same draw; a cell without a draw (trained from scratch)
+/// pairs with the other method's cell of every draw, and the run takes that draw.
 fn stratum(cells: &Cells, task: &str, demos: u32, a: &str, b: &str) -> Stratum {
+    let of = |m: &str| -> Vec<(Option<u64>, u64, &BTreeMap<u64, bool>)> {
+        cells
+            .iter()
+            .filter(|((t, d, mm, _, _), _)| (*t, *d, *mm) == (task, demos, m))
+            .map(|((_, _, _, draw, seed), e)| (*draw, *seed, e))
+            .collect()
+    };
+    let bs = of(b);
     let mut s = Stratum::new();
-    for ((t, d, m, seed), ea) in cells {
-        if (*t, *d, *m) != (task, demos, a) {
-            continue;
-        }
-        if let Some(eb) = cells.get(&(task, demos, b, *seed)) {
+    for (da, seed, ea) in of(a) {
+        let matching = bs
+            .iter()
+            .filter(|(db, sb, _)| *sb == seed && (da == *db || da.is_none() || db.is_none()));
+        for &(db, _, eb) in matching {
             let pairs = ea
                 .iter()
                 .filter_map(|(v, sa)| eb.get(v).map(|sb| (*sa, *sb)))
                 .collect();
-            s.insert(*seed, pairs);
+            s.insert((da.or(db), seed), pairs);
         }
     }
     s
@@ -265,18 +321,33 @@ pub fn markdown(cmps: &[Comparison]) -> String {
                 ));
                 continue;
             }
+            let runs = match r.pretrainings {
+                0 => r.seeds.to_string(),
+                p => format!("{} runs, {p} pretrainings", r.seeds),
+            };
             md.push_str(&format!(
-                "| {task} | {demos} | {} ({}) | {}/{} | {}/{} | {} / {} | {:+.1} pp | {:+.1} to {:+.1} pp | {:.3} |\n",
-                r.units, r.seeds, r.a_successes, r.units, r.b_successes, r.units, r.a_only, r.b_only,
+                "| {task} | {demos} | {} ({runs}) | {}/{} | {}/{} | {} / {} | {:+.1} pp | {:+.1} to {:+.1} pp | {:.3} |\n",
+                r.units, r.a_successes, r.units, r.b_successes, r.units, r.a_only, r.b_only,
                 100.0 * r.diff, 100.0 * r.ci95.0, 100.0 * r.ci95.1, r.p_mcnemar
             ));
         }
-        md.push_str(
-            "\nUnits: one eval start of one training seed, scored by both methods (same starts, \
-             same seeds). Interval: two-level bootstrap (seeds within each task x demos, then \
-             starts within a seed; 10,000 resamples, seed 0). McNemar: exact, on the discordant \
-             units, which it treats as independent.\n",
-        );
+        if c.rows.iter().any(|r| r.pretrainings > 0) {
+            md.push_str(
+                "\nUnits: one eval start of one run (pretraining draw x training seed), scored by \
+                 both methods (same starts, same seeds, same draw index; a method without \
+                 pretraining pairs with every draw). Interval: three-level bootstrap (the \
+                 pretraining draws, shared by every task and demo count, then seeds within each \
+                 task x demos and draw, then starts within a seed; 10,000 resamples, seed 0). \
+                 McNemar: exact, on the discordant units, which it treats as independent.\n",
+            );
+        } else {
+            md.push_str(
+                "\nUnits: one eval start of one training seed, scored by both methods (same starts, \
+                 same seeds). Interval: two-level bootstrap (seeds within each task x demos, then \
+                 starts within a seed; 10,000 resamples, seed 0). McNemar: exact, on the discordant \
+                 units, which it treats as independent.\n",
+            );
+        }
     }
     md
 }
@@ -299,8 +370,77 @@ mod tests {
         seeds
             .iter()
             .enumerate()
-            .map(|(i, s)| (i as u64, s.to_vec()))
+            .map(|(i, s)| ((None, i as u64), s.to_vec()))
             .collect()
+    }
+
+    /// Runs keyed by (draw, seed): `draws[p][s]` is seed s of draw p.
+    fn drawn_stratum(draws: &[&[&[(bool, bool)]]]) -> Stratum {
+        let mut s = Stratum::new();
+        for (p, seeds) in draws.iter().enumerate() {
+            for (i, units) in seeds.iter().enumerate() {
+                s.insert((Some(p as u64), i as u64), units.to_vec());
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn pretraining_draws_that_disagree_widen_the_interval_across_strata() {
+        // Two strata (demo counts) fine-tuned from the same three draws. When one draw carries
+        // the whole difference in both strata, the pooled interval must be wider than when every
+        // draw carries a third of it: the draws are resampled together, not per stratum.
+        let win: Vec<(bool, bool)> = vec![(true, false); 10];
+        let tie: Vec<(bool, bool)> = vec![(false, false); 10];
+        let third: Vec<(bool, bool)> = (0..10).map(|i| (i < 3, false)).collect();
+        let width = |s: Stratum| {
+            let strata: BTreeMap<(String, u32), Stratum> = [
+                (("t".to_string(), 5), s.clone()),
+                (("t".to_string(), 10), s),
+            ]
+            .into();
+            let r = rows(&[5, 10], &strata);
+            let all = r.last().unwrap();
+            assert_eq!((all.units, all.seeds, all.pretrainings), (120, 12, 3));
+            all.ci95.1 - all.ci95.0
+        };
+        let lumped = width(drawn_stratum(&[
+            &[&win, &win],
+            &[&tie, &tie],
+            &[&tie, &tie],
+        ]));
+        let even = width(drawn_stratum(&[
+            &[&third, &third],
+            &[&third, &third],
+            &[&third, &third],
+        ]));
+        assert!(lumped > 0.6, "one draw in three wins everything: {lumped}");
+        assert!(lumped > 3.0 * even, "lumped {lumped} vs spread {even}");
+    }
+
+    #[test]
+    fn cells_pair_on_the_draw_and_scratch_pairs_with_every_draw() {
+        let ok: BTreeMap<u64, bool> = [(0, true), (1, true)].into();
+        let no: BTreeMap<u64, bool> = [(0, false), (1, false)].into();
+        let mut cells = Cells::new();
+        for p in [0, 1] {
+            cells.insert(("t", 5, "heetr", Some(p), 0), ok.clone());
+            cells.insert(("t", 5, "no-video", Some(p), 0), no.clone());
+        }
+        cells.insert(("t", 5, "no-video", Some(2), 0), no.clone()); // no HEETR draw 2: unpaired
+        cells.insert(("t", 5, "scratch", None, 0), no.clone());
+        let s = stratum(&cells, "t", 5, "heetr", "no-video");
+        assert_eq!(
+            s.keys().copied().collect::<Vec<_>>(),
+            [(Some(0), 0), (Some(1), 0)]
+        );
+        assert!(s.values().all(|v| v == &vec![(true, false); 2]));
+        let s = stratum(&cells, "t", 5, "scratch", "heetr");
+        assert_eq!(
+            s.keys().copied().collect::<Vec<_>>(),
+            [(Some(0), 0), (Some(1), 0)]
+        );
+        assert!(s.values().all(|v| v == &vec![(false, true); 2]));
     }
 
     #[test]

@@ -279,6 +279,7 @@ mod tests {
             std: Some(0.1),
             n: 3,
             seeds: vec![0, 1, 2],
+            pretrain_seeds: vec![],
             rates: vec![mean; 3],
             missing: vec![],
             action_mse: vec![0.1; 3],

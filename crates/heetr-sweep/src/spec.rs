@@ -25,6 +25,8 @@
 //! demos = [5, 10]
 //! seeds = [0]
 //! methods = ["no-pretraining", "heetr"]   # optional, default: every [[method]]
+//! pretrain_seeds = [0, 1, 2]         # optional: each [[pretrain]] once per seed (`train.seed`),
+//!                                    # crossed with `seeds` in the cells that fine-tune from it
 //!
 //! [cell]                             # overrides added to every cell's training
 //! set = ['datasets.0.filter.tasks=["{task}"]', "datasets.0.filter.shortest={demos}", "train.seed={seed}"]
@@ -108,6 +110,12 @@ pub struct GridSpec {
     pub seeds: Vec<u64>,
     #[serde(default)]
     pub methods: Option<Vec<String>>,
+    /// Pretraining draws: each `[[pretrain]]` runs once per seed (`--set train.seed=S`, ids
+    /// `pretrain.NAME.pS`), and every cell that fine-tunes from it runs once per draw
+    /// (`METHOD.TASK.dD.pS.sS`), so the seeds sample the pretraining as well as the fine-tuning.
+    /// Absent: one pretraining per entry, with its config's seed.
+    #[serde(default)]
+    pub pretrain_seeds: Option<Vec<u64>>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize, Serialize)]
@@ -162,11 +170,15 @@ pub struct ReferenceSpec {
 pub enum JobKind {
     Pretrain {
         name: String,
+        /// The draw (`grid.pretrain_seeds`), None without them.
+        seed: Option<u64>,
     },
     Cell {
         task: String,
         demos: u32,
         seed: u64,
+        /// The pretraining draw this cell fine-tunes from (`grid.pretrain_seeds`).
+        pretrain_seed: Option<u64>,
         method: String,
         label: String,
         /// Index of the pretraining job this cell fine-tunes from.
@@ -310,6 +322,30 @@ impl Spec {
         empty("tasks", self.grid.tasks.len())?;
         empty("demos", self.grid.demos.len())?;
         empty("seeds", self.grid.seeds.len())?;
+        if let Some(ps) = &self.grid.pretrain_seeds {
+            empty("pretrain_seeds", ps.len())?;
+            if ps.iter().collect::<BTreeSet<_>>().len() != ps.len() {
+                return Err(bad(format!(
+                    "grid.pretrain_seeds {ps:?} lists a seed twice"
+                )));
+            }
+            if self.pretrain.is_empty() {
+                return Err(bad(
+                    "grid.pretrain_seeds without a [[pretrain]]: nothing to seed",
+                ));
+            }
+            for p in &self.pretrain {
+                if p.set
+                    .iter()
+                    .any(|s| s.trim_start().starts_with("train.seed"))
+                {
+                    return Err(bad(format!(
+                        "pretrain {:?} sets train.seed, and grid.pretrain_seeds sets it too: drop one",
+                        p.name
+                    )));
+                }
+            }
+        }
         if self.method.is_empty() {
             return Err(bad("no [[method]]: nothing to train"));
         }
@@ -334,111 +370,152 @@ impl Spec {
     pub fn expand(&self) -> Result<Vec<Job>> {
         let out = &self.out;
         let mut jobs = Vec::new();
+        let draws: Vec<Option<u64>> = match &self.grid.pretrain_seeds {
+            None => vec![None],
+            Some(v) => v.iter().copied().map(Some).collect(),
+        };
         for p in &self.pretrain {
-            let id = format!("pretrain.{}", p.name);
-            let dir = out.join("pretrain").join(&p.name);
-            let mut args = vec![
-                "pretrain".to_string(),
-                "--config".into(),
-                path_str(&p.config),
-                "--out".into(),
-                path_str(&dir.join("run")),
-                "--resume".into(),
-            ];
-            for s in &p.set {
-                args.push("--set".into());
-                args.push(s.clone());
+            for &draw in &draws {
+                let tag = format!("{}{}", p.name, draw_tag(draw));
+                let id = format!("pretrain.{tag}");
+                let dir = out.join("pretrain").join(&tag);
+                let mut args = vec![
+                    "pretrain".to_string(),
+                    "--config".into(),
+                    path_str(&p.config),
+                    "--out".into(),
+                    path_str(&dir.join("run")),
+                    "--resume".into(),
+                ];
+                for s in &p.set {
+                    args.push("--set".into());
+                    args.push(s.clone());
+                }
+                if let Some(seed) = draw {
+                    args.extend(["--set".into(), format!("train.seed={seed}")]);
+                }
+                jobs.push(Job {
+                    index: jobs.len(),
+                    log: out.join("logs").join(format!("{id}.log")),
+                    id,
+                    kind: JobKind::Pretrain {
+                        name: p.name.clone(),
+                        seed: draw,
+                    },
+                    dir,
+                    steps: vec![args],
+                });
             }
-            jobs.push(Job {
-                index: jobs.len(),
-                log: out.join("logs").join(format!("{id}.log")),
-                id,
-                kind: JobKind::Pretrain {
-                    name: p.name.clone(),
-                },
-                dir,
-                steps: vec![args],
-            });
         }
         let methods = self.methods();
         for task in &self.grid.tasks {
             for &demos in &self.grid.demos {
                 for m in &methods {
-                    for &seed in &self.grid.seeds {
-                        let id = format!("{}.{task}.d{demos}.s{seed}", m.name);
-                        let dir = out.join("cells").join(&id);
-                        let vars = Vars {
-                            task,
-                            demos,
-                            seed,
-                            method: &m.name,
-                            cell: &id,
-                        };
-                        let init = m
-                            .init
-                            .as_ref()
-                            .map(|n| self.pretrain.iter().position(|p| &p.name == n).unwrap());
-                        let mut train = vec![match init {
-                            None => "pretrain".to_string(),
-                            Some(_) => "finetune".to_string(),
-                        }];
-                        train.extend(["--config".into(), path_str(&m.config)]);
-                        if let Some(i) = init {
-                            train.extend(["--init".into(), path_str(&jobs[i].run_dir())]);
+                    // a method trained from scratch has no pretraining to draw
+                    let cell_draws = if m.init.is_some() {
+                        &draws[..]
+                    } else {
+                        &[None]
+                    };
+                    for &draw in cell_draws {
+                        for &seed in &self.grid.seeds {
+                            let job = self.cell(&jobs, task, demos, m, draw, seed)?;
+                            jobs.push(job);
                         }
-                        train.extend([
-                            "--out".into(),
-                            path_str(&dir.join("run")),
-                            "--resume".into(),
-                        ]);
-                        for s in m.set.iter().chain(&self.cell.set) {
-                            train.push("--set".into());
-                            train.push(vars.fill(s)?);
-                        }
-                        let mut eval = vec![
-                            "eval".to_string(),
-                            "--checkpoint".into(),
-                            path_str(&dir.join("run")),
-                            "--task".into(),
-                            task.clone(),
-                            "--episodes".into(),
-                            self.eval.episodes.to_string(),
-                            "--max-steps".into(),
-                            self.eval.max_steps.to_string(),
-                            "--out".into(),
-                            path_str(&dir.join("eval")),
-                        ];
-                        if self.eval.checkpoints == CheckpointsSpec::Every {
-                            eval.push("--every-checkpoint".into());
-                        }
-                        if self.eval.expert_cache {
-                            eval.push("--expert-cache".into());
-                            eval.push(path_str(&out.join("expert-cache")));
-                        }
-                        for a in &self.eval.args {
-                            eval.push(vars.fill(a)?);
-                        }
-                        jobs.push(Job {
-                            index: jobs.len(),
-                            log: out.join("logs").join(format!("{id}.log")),
-                            kind: JobKind::Cell {
-                                task: task.clone(),
-                                demos,
-                                seed,
-                                method: m.name.clone(),
-                                label: m.label.clone().unwrap_or_else(|| m.name.clone()),
-                                init,
-                            },
-                            id,
-                            dir,
-                            steps: vec![train, eval],
-                        });
                     }
                 }
             }
         }
         Ok(jobs)
     }
+
+    /// One training + eval cell; `jobs` holds the pretrainings already expanded.
+    fn cell(
+        &self,
+        jobs: &[Job],
+        task: &str,
+        demos: u32,
+        m: &MethodSpec,
+        draw: Option<u64>,
+        seed: u64,
+    ) -> Result<Job> {
+        let out = &self.out;
+        let id = format!("{}.{task}.d{demos}{}.s{seed}", m.name, draw_tag(draw));
+        let dir = out.join("cells").join(&id);
+        let vars = Vars {
+            task,
+            demos,
+            seed,
+            method: &m.name,
+            cell: &id,
+        };
+        let init = m.init.as_ref().map(|n| {
+            jobs.iter()
+                .position(|j| matches!(&j.kind, JobKind::Pretrain { name, seed: s } if name == n && *s == draw))
+                .expect("check() made init a [[pretrain]] name, expand() made its draws")
+        });
+        let mut train = vec![match init {
+            None => "pretrain".to_string(),
+            Some(_) => "finetune".to_string(),
+        }];
+        train.extend(["--config".into(), path_str(&m.config)]);
+        if let Some(i) = init {
+            train.extend(["--init".into(), path_str(&jobs[i].run_dir())]);
+        }
+        train.extend([
+            "--out".into(),
+            path_str(&dir.join("run")),
+            "--resume".into(),
+        ]);
+        for s in m.set.iter().chain(&self.cell.set) {
+            train.push("--set".into());
+            train.push(vars.fill(s)?);
+        }
+        let mut eval = vec![
+            "eval".to_string(),
+            "--checkpoint".into(),
+            path_str(&dir.join("run")),
+            "--task".into(),
+            task.to_string(),
+            "--episodes".into(),
+            self.eval.episodes.to_string(),
+            "--max-steps".into(),
+            self.eval.max_steps.to_string(),
+            "--out".into(),
+            path_str(&dir.join("eval")),
+        ];
+        if self.eval.checkpoints == CheckpointsSpec::Every {
+            eval.push("--every-checkpoint".into());
+        }
+        if self.eval.expert_cache {
+            eval.push("--expert-cache".into());
+            eval.push(path_str(&out.join("expert-cache")));
+        }
+        for a in &self.eval.args {
+            eval.push(vars.fill(a)?);
+        }
+        Ok(Job {
+            index: jobs.len(),
+            log: out.join("logs").join(format!("{id}.log")),
+            kind: JobKind::Cell {
+                task: task.to_string(),
+                demos,
+                seed,
+                pretrain_seed: draw,
+                method: m.name.clone(),
+                label: m.label.clone().unwrap_or_else(|| m.name.clone()),
+                init,
+            },
+            id,
+            dir,
+            steps: vec![train, eval],
+        })
+    }
+}
+
+/// `.pS` for pretraining draw S in job ids and directories, nothing without draws.
+fn draw_tag(draw: Option<u64>) -> String {
+    draw.map(|s| format!(".p{s}")).unwrap_or_default()
 }
 
 fn check_name(what: &str, name: &str) -> Result<()> {
@@ -604,6 +681,49 @@ args = ["--seed", "{seed}"]
         assert!(e.to_string().contains("sweep name"), "{e}");
         let e = parse(&s.replace("label = \"paper\"", "lable = \"paper\"")).unwrap_err();
         assert!(e.to_string().contains("lable"), "{e}");
+    }
+
+    #[test]
+    fn pretraining_draws_cross_the_fine_tuning_seeds() {
+        let s = SPEC.replace("seeds = [0, 1]", "seeds = [0, 1]\npretrain_seeds = [3, 4]");
+        let jobs = parse(&s).unwrap().expand().unwrap();
+        // 2 draws; scratch: 2 tasks x 2 demos x 2 seeds; heetr: the same x 2 draws
+        assert_eq!(jobs.len(), 2 + 8 + 16);
+        assert_eq!(jobs[0].id, "pretrain.heetr.p3");
+        assert!(jobs[0].steps[0]
+            .join(" ")
+            .ends_with("--set train.steps=3 --set train.seed=3"));
+        assert!(jobs[1].dir.ends_with("pretrain/heetr.p4"));
+        let ft = jobs
+            .iter()
+            .find(|j| j.id == "heetr.box-close-v3.d10.p4.s1")
+            .unwrap();
+        assert_eq!(ft.init(), Some(1));
+        assert!(ft.steps[0]
+            .join(" ")
+            .contains("--init sweep/pretrain/heetr.p4/run"));
+        assert!(
+            ft.steps[0].join(" ").contains("--set train.seed=1"),
+            "the fine-tuning seed"
+        );
+        assert!(
+            jobs.iter().any(|j| j.id == "scratch.door-lock-v3.d5.s0"),
+            "scratch has no draw"
+        );
+        assert!(!jobs
+            .iter()
+            .any(|j| j.id.starts_with("scratch.") && j.id.contains(".p")));
+        for (bad_grid, msg) in [
+            ("pretrain_seeds = []", "grid.pretrain_seeds is empty"),
+            ("pretrain_seeds = [1, 1]", "lists a seed twice"),
+        ] {
+            let e = parse(&SPEC.replace("seeds = [0, 1]", &format!("seeds = [0, 1]\n{bad_grid}")))
+                .unwrap_err();
+            assert!(e.to_string().contains(msg), "{e}");
+        }
+        let e =
+            parse(&s.replace("set = [\"train.steps=3\"]", "set = [\"train.seed=9\"]")).unwrap_err();
+        assert!(e.to_string().contains("sets train.seed"), "{e}");
     }
 
     #[test]
