@@ -26,6 +26,9 @@ pub enum DataCmd {
     },
     /// Rebuild a dataset directory's manifest.json.
     Index { path: PathBuf },
+    /// Suggest the pretraining datasets' probabilities p_D from the target demos' frames: kernel
+    /// mean matching of the frozen encoder's embeddings on the simplex (docs/TRAINING.md).
+    Mixture(crate::mixture::MixtureArgs),
     /// Write a contact sheet (every k-th frame per camera, the goal first) as PNG.
     Preview {
         episode: PathBuf,
@@ -66,6 +69,7 @@ pub fn run(cmd: DataCmd) -> Result<()> {
     match cmd {
         DataCmd::Info { path, json } => info(&path, json),
         DataCmd::Validate { path, json } => validate_cmd(&path, json),
+        DataCmd::Mixture(a) => crate::mixture::run(a),
         DataCmd::Index { path } => {
             let _lock = index_lock(&path)?;
             let (ds, _) = Dataset::open_reporting(&path, true)?;

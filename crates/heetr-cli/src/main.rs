@@ -7,6 +7,7 @@ mod data;
 mod eval;
 mod export;
 mod import;
+mod mixture;
 mod progress;
 mod sweep;
 mod train;

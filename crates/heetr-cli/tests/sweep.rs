@@ -129,12 +129,14 @@ fn local_run_is_idempotent_and_reports_failures_with_their_log() {
     );
     assert!(st.contains("FAILED    heetr.box-close-v3.d5.s1"), "{st}");
 
-    // The pretraining and the fine-tune cell got the right command lines.
+    // The pretraining and the fine-tune cell got the right command lines (with -j 2 a scratch
+    // cell may start beside the pretraining and log first).
     let calls = s.calls();
     assert!(
-        calls[0].starts_with("pretrain --config pre.toml --out "),
-        "{}",
-        calls[0]
+        calls
+            .iter()
+            .any(|c| c.starts_with("pretrain --config pre.toml --out ")),
+        "{calls:?}"
     );
     assert!(calls
         .iter()

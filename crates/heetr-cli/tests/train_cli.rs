@@ -177,3 +177,131 @@ fn sigterm_checkpoints_then_exits_143_and_resume_finishes() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(dir.path().join("run/checkpoints/step-000040").is_dir());
 }
+
+#[test]
+fn mixture_suggests_p_d_writes_a_config_that_loads_and_refuses_bad_input_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    metaworld_standin(dir.path());
+    let pre = repo_root().join("configs/metaworld/pretrain-heetr-tiny.toml");
+    let pre = pre.to_str().unwrap();
+    let o = heetr_in(
+        dir.path(),
+        &[
+            "pretrain",
+            "--config",
+            pre,
+            "--set",
+            "train.steps=2",
+            "--out",
+            "runs/p",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let common = [
+        "data",
+        "mixture",
+        "--target",
+        "data/metaworld/target",
+        "--checkpoint",
+        "runs/p",
+        "--frames",
+        "40",
+    ];
+    fn args<'a>(common: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        [common, extra].concat()
+    }
+    let o = heetr_in(
+        dir.path(),
+        &args(
+            &common,
+            &["--config", pre, "--out", "mix.toml", "--json", "mix.json"],
+        ),
+    );
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{out}{}", stderr(&o));
+    assert!(
+        out.contains("| md | MD |") && out.contains("| ms | MS |"),
+        "{out}"
+    );
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("mix.json")).unwrap()).unwrap();
+    let w: Vec<f64> = s["weights"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(
+        (w.iter().sum::<f64>() - 1.0).abs() < 1e-9 && w[1] >= 0.5 - 1e-6,
+        "{w:?}"
+    );
+    assert!(s["distance"].as_f64().unwrap() <= s["uniform_distance"].as_f64().unwrap() + 1e-12);
+    // the written config trains: its probabilities are the suggestion, rounded
+    let o = heetr_in(
+        dir.path(),
+        &[
+            "pretrain",
+            "--config",
+            "mix.toml",
+            "--set",
+            "train.steps=1",
+            "--out",
+            "runs/m",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("mix.toml")).unwrap();
+    assert!(
+        text.contains(&format!("probability = {}", (w[1] * 1e4).round() / 1e4)),
+        "{text}"
+    );
+
+    for (extra, want) in [
+        (
+            &["--candidate", "md=data/metaworld/md-pretrain"][..],
+            "at least two",
+        ),
+        (
+            &[
+                "--candidate",
+                "md=data/metaworld/md-pretrain",
+                "--candidate",
+                "t=data/metaworld/target",
+                "--floor",
+                "nope=0.1",
+            ][..],
+            "no candidate \"nope\"",
+        ),
+        (
+            &[
+                "--candidate",
+                "md=data/metaworld/md-pretrain",
+                "--candidate",
+                "md2=data/metaworld/md-pretrain",
+            ][..],
+            "no candidate holds actions",
+        ),
+        (
+            &[
+                "--candidate",
+                "md=data/missing",
+                "--candidate",
+                "x=data/metaworld/target",
+            ][..],
+            "data/missing",
+        ),
+    ] {
+        let o = heetr_in(dir.path(), &args(&common, extra));
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {e}");
+        assert!(
+            e.contains(want) && !e.contains("panicked"),
+            "{extra:?}: {e}"
+        );
+        assert_eq!(
+            e.trim_end().lines().count(),
+            1,
+            "{extra:?}: not one line: {e}"
+        );
+    }
+}

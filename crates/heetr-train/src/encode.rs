@@ -347,6 +347,24 @@ fn encode_chunks(
     out
 }
 
+/// The frozen encoder's embedding of `n` images per camera (`images[c]`: camera c's frames,
+/// HxWx3 each), centre crop, as the embedding cache's variant 0 holds them: row-major
+/// `n x embed_dim` (the cameras' features side by side).
+pub fn embed_images(model: &Heetr, images: &[Vec<u8>]) -> Vec<f32> {
+    let inf = model.inference();
+    let cfg = inf.config();
+    let (fd, e, s) = (cfg.feature_dim, cfg.embed_dim(), cfg.image_size);
+    let n = images.first().map_or(0, |b| b.len() / (s * s * 3));
+    let mut out = vec![0f32; n * e];
+    for (c, bytes) in images.iter().enumerate() {
+        let f = encode_chunks(&inf, c, bytes, None);
+        for r in 0..n {
+            out[r * e + c * fd..r * e + (c + 1) * fd].copy_from_slice(&f[r * fd..(r + 1) * fd]);
+        }
+    }
+    out
+}
+
 /// Encodes one dataset's episodes: per episode, its frames then its goal, per variant and
 /// camera. Variant v's crops come from a stream seeded by (`salt`, episode).
 fn encode_dataset(

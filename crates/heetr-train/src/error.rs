@@ -40,6 +40,9 @@ pub enum TrainError {
         /// What is wrong.
         msg: String,
     },
+    /// The mixture suggester's inputs or solver (`heetr data mixture`).
+    #[error("mixture: {0}")]
+    Mixture(String),
     /// File system.
     #[error("{path}: {source}")]
     Io {

@@ -28,6 +28,7 @@ pub mod data;
 pub mod encode;
 pub mod error;
 pub mod health;
+pub mod mixture;
 pub mod plot;
 pub mod rng;
 pub mod run_dir;
