@@ -399,4 +399,5 @@ fn pretraining_draws_run_once_each_and_their_cells_aggregate_as_runs() {
     );
     let md = std::fs::read_to_string(s.dir.path().join("out/figure2.md")).unwrap();
     assert!(md.contains("40.0 +- 23.1 (4 runs, 2 pretrainings)"), "{md}");
+    assert!(md.contains("over runs, draw x seed"), "{md}");
 }

@@ -27,6 +27,8 @@ pub struct Point {
     /// Per finished run, beside `seeds`: the pretraining draw it fine-tuned from (empty without
     /// `grid.pretrain_seeds`). A run is one (draw, seed).
     pub pretrain_seeds: Vec<u64>,
+    /// Pretraining draws in the grid for this method (0: no draws, a run is a seed).
+    pub draws: usize,
     pub rates: Vec<f64>,
     /// Seeds in the grid whose cell has no results yet.
     pub missing: Vec<u64>,
@@ -188,6 +190,10 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                     n: 0,
                     seeds: vec![],
                     pretrain_seeds: vec![],
+                    draws: match (&m.init, &spec.grid.pretrain_seeds) {
+                        (Some(_), Some(d)) => d.len(),
+                        _ => 0,
+                    },
                     rates: vec![],
                     missing: vec![],
                     action_mse: vec![],
@@ -362,8 +368,13 @@ pub fn markdown(fig: &Figure) -> String {
     } else {
         fig.checkpoint.join(", ")
     };
+    let over = if fig.points.iter().any(|p| p.draws > 0) {
+        "training seeds (with pretraining draws: over runs, draw x seed)"
+    } else {
+        "training seeds"
+    };
     md.push_str(&format!(
-        "\nSuccess rate in %, mean +- sample std over training seeds; {} eval episodes per seed, \
+        "\nSuccess rate in %, mean +- sample std over {over}; {} eval episodes per seed, \
          at most {} steps each; checkpoint: {checkpoint}.\n",
         fig.eval_episodes, fig.eval_max_steps
     ));
@@ -374,7 +385,10 @@ pub fn markdown(fig: &Figure) -> String {
         .min()
     {
         let best = |p: &Point| match (p.best_of_n_mean, p.best_of_n_std) {
-            (Some(m), Some(s)) => format!("{} +- {} ({} seeds)", pct(m), pct(s), p.best_of_n.len()),
+            (Some(m), Some(s)) => {
+                let unit = if p.draws == 0 { "seeds" } else { "runs" };
+                format!("{} +- {} ({} {unit})", pct(m), pct(s), p.best_of_n.len())
+            }
             _ => "-".into(),
         };
         md.push('\n');
@@ -482,6 +496,7 @@ mod tests {
             n: rates.len(),
             seeds: (0..rates.len() as u64).collect(),
             pretrain_seeds: vec![],
+            draws: 0,
             rates: rates.to_vec(),
             missing: missing.to_vec(),
             action_mse: vec![],

@@ -280,6 +280,7 @@ mod tests {
             n: 3,
             seeds: vec![0, 1, 2],
             pretrain_seeds: vec![],
+            draws: 0,
             rates: vec![mean; 3],
             missing: vec![],
             action_mse: vec![0.1; 3],
