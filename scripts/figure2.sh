@@ -67,7 +67,7 @@ while [ $# -gt 0 ]; do
     -j|--parallel) PAR=$2; shift 2 ;;
     --plot-only) PLOT_ONLY=1; shift ;;
     --) shift; EXTRA=("$@"); break ;;
-    -h|--help) sed -n 2,45p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,44p "$0"; exit 0 ;;
     *) echo "figure2.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done

@@ -185,7 +185,7 @@ fn print(s: &Suggestion, cands: &[Candidate], clouds: &[Cloud], ckpt: &Path) {
         ckpt.display()
     );
     println!(
-        "RBF kernel exp(-|x - y|^2 / m), m = {:.4} (the median squared distance); solved by clarabel in {:.1} ms ({})",
+        "RBF kernel exp(-|x - y|^2 / m), m = {:.4} (the median squared distance); kernel means and clarabel's QP in {:.1} ms ({})",
         s.median_sq_dist,
         1e3 * s.solve_s,
         s.status

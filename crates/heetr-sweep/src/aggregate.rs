@@ -190,10 +190,7 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                     n: 0,
                     seeds: vec![],
                     pretrain_seeds: vec![],
-                    draws: match (&m.init, &spec.grid.pretrain_seeds) {
-                        (Some(_), Some(d)) => d.len(),
-                        _ => 0,
-                    },
+                    draws: spec.draws(m).iter().flatten().count(),
                     rates: vec![],
                     missing: vec![],
                     action_mse: vec![],
@@ -328,11 +325,7 @@ fn table(
 /// pretraining draws, over runs (draw x seed), and how many draws they came from.
 fn success_cell(p: &Point) -> String {
     let total = p.n + p.missing.len();
-    let unit = if p.pretrain_seeds.is_empty() {
-        "seed"
-    } else {
-        "run"
-    };
+    let unit = if p.draws == 0 { "seed" } else { "run" };
     let mut seeds = match (p.n, p.missing.len()) {
         (1, 0) => format!("1 {unit}"),
         (n, 0) => format!("{n} {unit}s"),
@@ -557,6 +550,23 @@ mod tests {
         assert!(md.contains("best-of-2 (PLEX's protocol)"), "{md}");
         let md = markdown(&fig(vec![point("Lift", &[0.4], &[])]));
         assert!(!md.contains("best-of"), "{md}");
+    }
+
+    #[test]
+    fn pretrained_points_count_runs_and_pretrainings_also_before_any_finished() {
+        let mut p = point("Lift", &[], &[0, 1, 2, 0, 1, 2]);
+        p.draws = 2;
+        assert_eq!(success_cell(&p), "- (0 of 6 runs)");
+        let mut p = point("Lift", &[0.5, 0.7], &[2]);
+        (p.draws, p.seeds, p.pretrain_seeds) = (2, vec![0, 1], vec![0, 1]);
+        assert_eq!(
+            success_cell(&p),
+            "60.0 +- 14.1 (2 of 3 runs, 2 pretrainings)"
+        );
+        assert_eq!(
+            success_cell(&point("Lift", &[], &[0, 1])),
+            "- (0 of 2 seeds)"
+        );
     }
 
     #[test]

@@ -331,23 +331,23 @@ pub fn markdown(cmps: &[Comparison]) -> String {
                 100.0 * r.diff, 100.0 * r.ci95.0, 100.0 * r.ci95.1, r.p_mcnemar
             ));
         }
-        if c.rows.iter().any(|r| r.pretrainings > 0) {
-            md.push_str(
-                "\nUnits: one eval start of one run (pretraining draw x training seed), scored by \
-                 both methods (same starts, same seeds, same draw index; a method without \
-                 pretraining pairs with every draw). Interval: three-level bootstrap (the \
-                 pretraining draws, shared by every task and demo count, then seeds within each \
-                 task x demos and draw, then starts within a seed; 10,000 resamples, seed 0). \
-                 McNemar: exact, on the discordant units, which it treats as independent.\n",
-            );
+        let (units, interval) = if c.rows.iter().any(|r| r.pretrainings > 0) {
+            (
+                "one run (pretraining draw x training seed), scored by both methods (same starts, \
+                 same seeds, same draw index; a method without pretraining pairs with every draw)",
+                "three-level bootstrap (the pretraining draws, shared by every task and demo \
+                 count, then seeds within each task x demos and draw, then starts within a seed",
+            )
         } else {
-            md.push_str(
-                "\nUnits: one eval start of one training seed, scored by both methods (same starts, \
-                 same seeds). Interval: two-level bootstrap (seeds within each task x demos, then \
-                 starts within a seed; 10,000 resamples, seed 0). McNemar: exact, on the discordant \
-                 units, which it treats as independent.\n",
-            );
-        }
+            (
+                "one training seed, scored by both methods (same starts, same seeds)",
+                "two-level bootstrap (seeds within each task x demos, then starts within a seed",
+            )
+        };
+        md.push_str(&format!(
+            "\nUnits: one eval start of {units}. Interval: {interval}; 10,000 resamples, seed 0). \
+             McNemar: exact, on the discordant units, which it treats as independent.\n"
+        ));
     }
     md
 }

@@ -355,6 +355,23 @@ impl Spec {
         Ok(())
     }
 
+    /// Each `[[pretrain]]`'s draws: `grid.pretrain_seeds`, or one undrawn pretraining.
+    fn pretrain_draws(&self) -> Vec<Option<u64>> {
+        match &self.grid.pretrain_seeds {
+            None => vec![None],
+            Some(v) => v.iter().copied().map(Some).collect(),
+        }
+    }
+
+    /// The pretraining draws `m`'s cells run once each: those of its `init`, and one undrawn
+    /// run for a method trained from scratch (it has no pretraining to draw).
+    pub fn draws(&self, m: &MethodSpec) -> Vec<Option<u64>> {
+        match m.init {
+            Some(_) => self.pretrain_draws(),
+            None => vec![None],
+        }
+    }
+
     /// The selected methods, in spec order.
     pub fn methods(&self) -> Vec<&MethodSpec> {
         match &self.grid.methods {
@@ -370,10 +387,7 @@ impl Spec {
     pub fn expand(&self) -> Result<Vec<Job>> {
         let out = &self.out;
         let mut jobs = Vec::new();
-        let draws: Vec<Option<u64>> = match &self.grid.pretrain_seeds {
-            None => vec![None],
-            Some(v) => v.iter().copied().map(Some).collect(),
-        };
+        let draws = self.pretrain_draws();
         for p in &self.pretrain {
             for &draw in &draws {
                 let tag = format!("{}{}", p.name, draw_tag(draw));
@@ -411,13 +425,7 @@ impl Spec {
         for task in &self.grid.tasks {
             for &demos in &self.grid.demos {
                 for m in &methods {
-                    // a method trained from scratch has no pretraining to draw
-                    let cell_draws = if m.init.is_some() {
-                        &draws[..]
-                    } else {
-                        &[None]
-                    };
-                    for &draw in cell_draws {
+                    for draw in self.draws(m) {
                         for &seed in &self.grid.seeds {
                             let job = self.cell(&jobs, task, demos, m, draw, seed)?;
                             jobs.push(job);

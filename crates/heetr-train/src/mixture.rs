@@ -77,7 +77,9 @@ pub struct Suggestion {
     pub single_distance: Vec<f64>,
     /// Points per cloud: target first, then the candidates.
     pub points: Vec<usize>,
+    /// Seconds for the kernel means and the QP (not the embedding).
     pub solve_s: f64,
+    /// clarabel's status (`Solved` or `AlmostSolved`).
     pub status: String,
 }
 
