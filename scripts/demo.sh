@@ -102,20 +102,23 @@ train finetune "$OUT/runs/finetune" --config configs/metaworld/finetune-cpu.toml
   --init "$OUT/runs/pretrain" --set "datasets.0.path=$DATA/target" \
   --set datasets.0.filter.shortest=25 --set train.steps=4000
 
-step "eval in MuJoCo: 10 episodes from held-out test starts, goal from the expert; the expert on the same starts"
-"$HEETR" eval --checkpoint "$OUT/runs/finetune" --task door-lock --episodes 10 --max-steps 250 \
+# 500 steps: Meta-World's own horizon (the paper's and PLEX's). The cpu budget's 250 cuts off a
+# policy that is slower than the expert but gets there (chosen on val: docs/RESULTS.md, "The demo").
+step "eval in MuJoCo: 20 episodes from held-out test starts (<= 500 steps), goal from the expert; the expert on the same starts"
+"$HEETR" eval --checkpoint "$OUT/runs/finetune" --task door-lock --episodes 20 --max-steps 500 \
   --workers 2 --video 3 --out "$OUT/eval"
-"$HEETR" eval --policy expert --task door-lock --episodes 10 --max-steps 250 --workers 2 \
+"$HEETR" eval --policy expert --task door-lock --episodes 20 --max-steps 500 --workers 2 \
   --out "$OUT/eval-expert"
 
 step "done in $(( $(date +%s) - T0 )) s after the build"
-rate() { # "successes/episodes (rate %)" of a results.json
+rate() { # "successes/episodes (rate %, K within 250 steps)" of a results.json
   "$PY" -c 'import json, sys
-g = json.load(open(sys.argv[1]))["groups"][0]
-print("%d/%d (%.0f %%)" % (g["successes"], g["episodes_run"], 100 * g["success_rate"]))' "$1"
+r = json.load(open(sys.argv[1])); g = r["groups"][0]
+by250 = sum(e["success"] and e["first_success"] + r["success_hold"] - 1 <= 250 for e in g["episodes"])
+print("%d/%d (%.0f %%; %d within 250 steps)" % (g["successes"], g["episodes_run"], 100 * g["success_rate"], by250))' "$1"
 }
 PY="${HEETR_PYTHON:-$ROOT/.venv/bin/python}"
-echo "door-lock, 10 held-out test starts: HEETR $(rate "$OUT/eval/results.json"), the scripted expert $(rate "$OUT/eval-expert/results.json")"
+echo "door-lock, 20 held-out test starts: HEETR $(rate "$OUT/eval/results.json"), the scripted expert $(rate "$OUT/eval-expert/results.json")"
 echo "watch it:     $OUT/eval/*.gif (goal on the left)"
 echo "datasets:     $DATA/{md-pretrain,ms-pretrain,target}  (inspect: heetr data info DIR)"
 echo "loss curves:  $OUT/runs/pretrain/loss.png  $OUT/runs/finetune/loss.png"
