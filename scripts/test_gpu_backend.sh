@@ -64,7 +64,19 @@ PY=${HEETR_PYTHON:-$ROOT/.venv/bin/python}
 
 # ------------------------------------------------------------------ 2. the model, GPU vs CPU
 step "cargo test --release -p heetr-core --features $FEATURE --test gpu_backend"
-HEETR_TEST_DEVICE=$DEVICE cargo test --locked --release -p heetr-core --features "$FEATURE" --test gpu_backend -- --nocapture --test-threads 1
+# Mesa's Vulkan WSI asks for XDG_RUNTIME_DIR even with no display; a private one keeps it quiet.
+if [ -z "${XDG_RUNTIME_DIR:-}" ]; then
+  export XDG_RUNTIME_DIR; XDG_RUNTIME_DIR=$(mktemp -d); chmod 700 "$XDG_RUNTIME_DIR"
+fi
+rc=0
+HEETR_TEST_DEVICE=$DEVICE cargo test --locked --release -p heetr-core --features "$FEATURE" --test gpu_backend -- --nocapture --test-threads 1 || rc=$?
+if [ "$rc" != 0 ]; then
+  echo "test_gpu_backend.sh: the GPU tests failed (exit $rc). A segmentation fault inside libvulkan_lvp.so while" >&2
+  echo "  creating a compute pipeline is lavapipe crashing on one of burn's SPIR-V kernels (seen with Mesa 22.3.6 and" >&2
+  echo "  25.0.7 and --feature vulkan, docs/TRAINING.md \"GPUs\"); try --feature wgpu (WGSL), or another driver" >&2
+  echo "  (VK_ICD_FILENAMES=/path/to/icd.json)." >&2
+  exit "$rc"
+fi
 
 # ------------------------------------------------------------------ 3. the binary on the device
 step "cargo build --release -p heetr-cli --features $FEATURE"
