@@ -16,14 +16,16 @@
 #    checkpoint, and `heetr eval` of the CPU checkpoint on the GPU device and on the CPU,
 #    2 Meta-World door-lock episodes each: both evals must load it and agree on the action
 #    error along the expert's trajectory (same weights, two backends).
-# --feature: vulkan (default: SPIR-V, the device `vulkan`) or wgpu (WGSL, the device `wgpu`).
+# --feature: wgpu (default: WGSL through naga, the device `wgpu`; passes on lavapipe) or vulkan
+# (cubecl's own SPIR-V, the device `vulkan`: lavapipe crashes compiling one of its matmul kernels,
+# Mesa 22.3.6 and 25.0.7; for a real GPU's driver).
 # --adapter: cpu (default: CUBECL_WGPU_DEFAULT_DEVICE=Cpu, i.e. lavapipe even where a GPU is
 # present) or best (the adapter wgpu ranks best: a real GPU where there is one).
 # Python: $HEETR_PYTHON or .venv/bin/python (scripts/setup_python.sh makes it).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
-FEATURE=vulkan ADAPTER=cpu OUT=""
+FEATURE=wgpu ADAPTER=cpu OUT=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --feature|--adapter|--out) [ $# -ge 2 ] || { echo "test_gpu_backend.sh: $1 needs a value" >&2; exit 2; } ;;
@@ -32,7 +34,7 @@ while [ $# -gt 0 ]; do
     --feature) FEATURE=$2; shift 2 ;;
     --adapter) ADAPTER=$2; shift 2 ;;
     --out) OUT=$2; shift 2 ;;
-    -h|--help) sed -n 2,21p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,24p "$0"; exit 0 ;;
     *) echo "test_gpu_backend.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -73,7 +75,7 @@ HEETR_TEST_DEVICE=$DEVICE cargo test --locked --release -p heetr-core --features
 if [ "$rc" != 0 ]; then
   echo "test_gpu_backend.sh: the GPU tests failed (exit $rc). A segmentation fault inside libvulkan_lvp.so while" >&2
   echo "  creating a compute pipeline is lavapipe crashing on one of burn's SPIR-V kernels (seen with Mesa 22.3.6 and" >&2
-  echo "  25.0.7 and --feature vulkan, docs/TRAINING.md \"GPUs\"); try --feature wgpu (WGSL), or another driver" >&2
+  echo "  25.0.7 and --feature vulkan, docs/TRAINING.md \"GPUs\"); the default --feature wgpu (WGSL) passes there; or another driver" >&2
   echo "  (VK_ICD_FILENAMES=/path/to/icd.json)." >&2
   exit "$rc"
 fi

@@ -170,8 +170,8 @@ fn shipped_configs_parse_and_pass_the_static_checks() {
         }
     }
     assert_eq!(
-        n, 17,
-        "every shipped config is checked (10 metaworld, 3 robosuite, 3 figure2, 1 test)"
+        n, 18,
+        "every shipped config is checked (11 metaworld, 3 robosuite, 3 figure2, 1 test)"
     );
 }
 
