@@ -305,9 +305,13 @@ pub(crate) fn list_episode_files(dir: &Path) -> Result<Vec<FileStat>> {
         if name.starts_with('.') || !name.ends_with(".mcap") {
             continue;
         }
-        let md = entry
-            .metadata()
-            .map_err(|e| DataError::io(entry.path(), e))?;
+        // Follows symlinks (DirEntry::metadata does not): a dataset of links to episodes kept
+        // elsewhere is a dataset, and a link to nothing is an error, not a skipped episode.
+        let path = entry.path();
+        let md = std::fs::metadata(&path).map_err(|e| DataError::Dataset {
+            path: path.clone(),
+            reason: format!("cannot read this episode file ({e}); a link to a missing file?"),
+        })?;
         if !md.is_file() {
             continue;
         }

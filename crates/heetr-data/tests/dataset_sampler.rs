@@ -293,3 +293,24 @@ fn cache_stays_within_its_budget() {
     cache.get(2, &ds.path_of(2)).unwrap();
     assert_eq!(cache.stats().hits, 1);
 }
+
+/// A dataset of symlinks to episodes kept elsewhere opens with every episode; a link to nothing
+/// is an error naming it, never a silently smaller dataset.
+#[cfg(unix)]
+#[test]
+fn symlinked_episodes_are_episodes() {
+    let src = tempfile::tempdir().unwrap();
+    dataset(src.path());
+    let d = tempfile::tempdir().unwrap();
+    for i in 0..4 {
+        let name = format!("ep{i}.mcap");
+        std::os::unix::fs::symlink(src.path().join(&name), d.path().join(&name)).unwrap();
+    }
+    assert_eq!(Dataset::open(d.path()).unwrap().len(), 4);
+    std::os::unix::fs::symlink(src.path().join("gone.mcap"), d.path().join("ep9.mcap")).unwrap();
+    let e = Dataset::open(d.path())
+        .err()
+        .expect("dangling link")
+        .to_string();
+    assert!(e.contains("ep9.mcap") && e.contains("missing"), "{e}");
+}
