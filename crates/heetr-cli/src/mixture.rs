@@ -95,7 +95,7 @@ pub fn run(a: MixtureArgs) -> Result<()> {
         ms: false,
     };
     let s = suggest(&tc, &clouds, cfg.embed_dim(), &bounds)?;
-    print(&s, &cands, &clouds, &ckpt);
+    print(&s, &cands, &clouds, &ckpt, &bounds);
     if let Some(p) = &a.json {
         heetr_data::write_atomic(p, &serde_json::to_vec_pretty(&s)?)?;
     }
@@ -173,7 +173,7 @@ fn bounds(a: &MixtureArgs, cands: &[Candidate]) -> Result<Bounds> {
     Ok(b)
 }
 
-fn print(s: &Suggestion, cands: &[Candidate], clouds: &[Cloud], ckpt: &Path) {
+fn print(s: &Suggestion, cands: &[Candidate], clouds: &[Cloud], ckpt: &Path, b: &Bounds) {
     println!(
         "kernel mean matching on {} frames of the target and {} of the candidates, encoder of {}",
         s.points[0],
@@ -202,10 +202,26 @@ fn print(s: &Suggestion, cands: &[Candidate], clouds: &[Cloud], ckpt: &Path) {
             s.single_distance[i]
         );
     }
+    let outside = |v: &Option<String>| {
+        v.as_ref()
+            .map_or(String::new(), |v| format!(" (outside the bounds: {v})"))
+    };
     println!(
-        "MMD^2 to the target: suggested {:.5}, uniform {:.5}",
-        s.distance, s.uniform_distance
+        "MMD^2 to the target: suggested {:.5}; uniform {:.5}{}",
+        s.distance,
+        s.uniform_distance,
+        outside(&s.uniform_outside)
     );
+    let config: Option<Vec<f64>> = cands.iter().map(|c| c.probability).collect();
+    if let Some(w) = config {
+        let names: Vec<&str> = cands.iter().map(|c| c.name.as_str()).collect();
+        let ms: Vec<bool> = clouds.iter().map(|c| c.ms).collect();
+        println!(
+            "MMD^2 of the config's own probabilities: {:.5}{}",
+            s.problem.distance(&w),
+            outside(&b.violation(&names, &ms, &w))
+        );
+    }
 }
 
 /// `base` with each `[[datasets]]` probability replaced (rounded to 4 decimals; the largest

@@ -236,6 +236,23 @@ fn mixture_suggests_p_d_writes_a_config_that_loads_and_refuses_bad_input_in_one_
         "{w:?}"
     );
     assert!(s["distance"].as_f64().unwrap() <= s["uniform_distance"].as_f64().unwrap() + 1e-12);
+    assert!(
+        out.contains("MMD^2 of the config's own probabilities: ")
+            && !out.contains("outside the bounds"),
+        "{out}"
+    );
+    // uniform weights and the config's 0.3/0.7 outside --ms-min 0.8: said, not compared silently
+    let o = heetr_in(
+        dir.path(),
+        &args(&common, &["--config", pre, "--ms-min", "0.8"]),
+    );
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{out}{}", stderr(&o));
+    assert!(
+        out.contains("(outside the bounds: MS share 0.5000 < --ms-min 0.8)")
+            && out.contains("(outside the bounds: MS share 0.7000 < --ms-min 0.8)"),
+        "{out}"
+    );
     // the written config trains: its probabilities are the suggestion, rounded
     let o = heetr_in(
         dir.path(),

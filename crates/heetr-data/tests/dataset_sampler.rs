@@ -308,9 +308,9 @@ fn symlinked_episodes_are_episodes() {
     }
     assert_eq!(Dataset::open(d.path()).unwrap().len(), 4);
     std::os::unix::fs::symlink(src.path().join("gone.mcap"), d.path().join("ep9.mcap")).unwrap();
-    let e = Dataset::open(d.path())
-        .err()
-        .expect("dangling link")
-        .to_string();
+    let Err(e) = Dataset::open(d.path()) else {
+        panic!("a dataset with a dangling link opened");
+    };
+    let e = e.to_string();
     assert!(e.contains("ep9.mcap") && e.contains("missing"), "{e}");
 }

@@ -61,6 +61,22 @@ impl Bounds {
             ms_min: 0.0,
         }
     }
+
+    /// The first bound `w` breaks, in words (None: `w` is inside every bound).
+    pub fn violation(&self, names: &[&str], ms: &[bool], w: &[f64]) -> Option<String> {
+        const EPS: f64 = 1e-9;
+        for (i, n) in names.iter().enumerate() {
+            if w[i] < self.floor[i] - EPS {
+                return Some(format!("{n} {:.4} < its floor {}", w[i], self.floor[i]));
+            }
+            if w[i] > self.cap[i] + EPS {
+                return Some(format!("{n} {:.4} > its cap {}", w[i], self.cap[i]));
+            }
+        }
+        let share: f64 = (0..w.len()).filter(|&i| ms[i]).map(|i| w[i]).sum();
+        (share < self.ms_min - EPS)
+            .then(|| format!("MS share {share:.4} < --ms-min {}", self.ms_min))
+    }
 }
 
 /// What [`suggest`] found.
@@ -74,6 +90,9 @@ pub struct Suggestion {
     /// candidate alone.
     pub distance: f64,
     pub uniform_distance: f64,
+    /// Which bound uniform weights break (None: inside them), so a uniform mixture closer to
+    /// the target than the suggestion reads as what it is.
+    pub uniform_outside: Option<String>,
     pub single_distance: Vec<f64>,
     /// Points per cloud: target first, then the candidates.
     pub points: Vec<usize>,
@@ -81,6 +100,9 @@ pub struct Suggestion {
     pub solve_s: f64,
     /// clarabel's status (`Solved` or `AlmostSolved`).
     pub status: String,
+    /// The QP, to score other weights (e.g. a config's own) on the same kernel.
+    #[serde(skip)]
+    pub problem: Problem,
 }
 
 /// The QP's data: D(w) = w' K w - 2 w' kappa + k_tt.
@@ -320,12 +342,14 @@ pub fn suggest(target: &Cloud, cands: &[Cloud], dim: usize, b: &Bounds) -> Resul
         names: names.iter().map(|s| s.to_string()).collect(),
         distance: p.distance(&weights),
         uniform_distance: p.distance(&vec![1.0 / n as f64; n]),
+        uniform_outside: b.violation(&names, &ms, &vec![1.0 / n as f64; n]),
         single_distance: single,
         points: all.iter().map(|c| c.len() / dim).collect(),
         weights,
         median_sq_dist: m,
         solve_s,
         status,
+        problem: p,
     })
 }
 
@@ -463,6 +487,21 @@ mod tests {
         assert!(w[1] >= 0.1 - 1e-6, "floor: {w:?}");
         assert!(w[2] >= 0.3 - 1e-6, "ms share: {w:?}");
         assert!(s.distance < s.uniform_distance, "{s:?}");
+        assert_eq!(s.uniform_outside, None, "1/3 each is inside these bounds");
+        assert_eq!(
+            b.violation(&["a", "b", "ms"], &[false, false, true], w),
+            None
+        );
+        let names = ["a", "b", "ms"];
+        let ms = [false, false, true];
+        let v = |w: &[f64]| b.violation(&names, &ms, w).unwrap_or_default();
+        assert!(
+            v(&[0.6, 0.1, 0.3]).starts_with("a 0.6000 > its cap"),
+            "{}",
+            v(&[0.6, 0.1, 0.3])
+        );
+        assert!(v(&[0.45, 0.05, 0.5]).starts_with("b 0.0500 < its floor"));
+        assert_eq!(v(&[0.5, 0.3, 0.2]), "MS share 0.2000 < --ms-min 0.3");
     }
 
     #[test]
