@@ -61,6 +61,8 @@ pub struct Figure {
     pub eval_max_steps: u32,
     /// Which checkpoint the evals scored (`final` or `best-of-N`), from results.json.
     pub checkpoint: Vec<String>,
+    /// Which split of starts the evals ran on (`test`, `val`, `train`), from results.json.
+    pub split: Vec<String>,
     pub points: Vec<Point>,
     /// Published numbers per task (the spec's `[reference]`).
     pub reference: Option<ReferenceSpec>,
@@ -72,6 +74,7 @@ pub struct Figure {
 struct CellResult {
     rate: f64,
     label: String,
+    split: String,
     action_mse: Option<f64>,
     zero_action_mse: Option<f64>,
     /// PLEX's best-of-N and N, when every kept checkpoint was evaluated.
@@ -157,6 +160,7 @@ fn cell_of(v: &serde_json::Value, p: &Path) -> Result<CellResult> {
     Ok(CellResult {
         rate,
         label,
+        split: v["split"].as_str().unwrap_or("test").to_string(),
         action_mse: g["expert_state_action_mse"].as_f64(),
         zero_action_mse: g["zero_action_mse"].as_f64(),
         best,
@@ -177,6 +181,7 @@ pub fn mean_std(x: &[f64]) -> (f64, f64) {
 pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
     let mut points = Vec::new();
     let mut labels = Vec::new();
+    let mut splits = Vec::new();
     for task in &spec.grid.tasks {
         for &demos in &spec.grid.demos {
             for m in spec.methods() {
@@ -225,6 +230,9 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
                                         p.best_of_n.push(b);
                                         p.best_of_n_checkpoints =
                                             Some(p.best_of_n_checkpoints.map_or(k, |n| n.min(k)));
+                                    }
+                                    if !splits.contains(&c.split) {
+                                        splits.push(c.split.clone());
                                     }
                                     if !labels.contains(&c.label) {
                                         labels.push(c.label);
@@ -275,6 +283,7 @@ pub fn figure(spec: &Spec, jobs: &[Job]) -> Result<Figure> {
         eval_episodes: spec.eval.episodes,
         eval_max_steps: spec.eval.max_steps,
         checkpoint: labels,
+        split: splits,
         points,
         reference: spec.reference.clone(),
         paired: compare_all(spec, jobs)?,
@@ -366,9 +375,15 @@ pub fn markdown(fig: &Figure) -> String {
     } else {
         "training seeds"
     };
+    let split = fig.split.join(", ");
+    let starts = if fig.split.is_empty() || split == "test" {
+        "held-out test".to_string()
+    } else {
+        split.clone()
+    };
     md.push_str(&format!(
         "\nSuccess rate in %, mean +- sample std over {over}; {} eval episodes per seed, \
-         at most {} steps each; checkpoint: {checkpoint}.\n",
+         at most {} steps each, on the {starts} starts; checkpoint: {checkpoint}.\n",
         fig.eval_episodes, fig.eval_max_steps
     ));
     if let Some(n) = fig
@@ -388,7 +403,7 @@ pub fn markdown(fig: &Figure) -> String {
         md.push_str(&table(fig, &methods_head, best, None));
         md.push_str(&format!(
             "\nbest-of-{n} (PLEX's protocol): per seed the highest success rate over the {n} \
-             checkpoints each run kept, all evaluated on the same test starts, then mean +- sample \
+             checkpoints each run kept, all evaluated on the same {starts} starts, then mean +- sample \
              std over seeds. The maximum is chosen on the starts it is reported on, so it is \
              optimistic; the table above (final checkpoint) is ours.\n"
         ));
@@ -409,12 +424,12 @@ pub fn markdown(fig: &Figure) -> String {
         };
         md.push('\n');
         md.push_str(&table(fig, &head, mse, Some(&zero)));
-        md.push_str(
+        md.push_str(&format!(
             "\nAction MSE (lower is better), mean +- sample std over training seeds: the policy's \
              actions against the scripted expert's along the expert's own trajectory from each \
-             eval episode's start to its goal (held-out test variations); `always 0` is the MSE of \
+             eval episode's start to its goal ({starts} starts); `always 0` is the MSE of \
              a policy that always acts 0.\n",
-        );
+        ));
     }
     md.push_str(&crate::paired::markdown(&fig.paired));
     md
@@ -541,6 +556,7 @@ mod tests {
             eval_episodes: 10,
             eval_max_steps: 100,
             checkpoint: vec!["final".into()],
+            split: vec!["test".into()],
             points,
             reference: None,
             paired: vec![],
@@ -579,6 +595,7 @@ mod tests {
             eval_episodes: 50,
             eval_max_steps: 700,
             checkpoint: vec!["final".into()],
+            split: vec!["test".into()],
             points: vec![
                 point("Lift", &[0.9, 1.0], &[]),
                 point("Stack", &[0.5], &[1, 2]),
@@ -600,8 +617,17 @@ mod tests {
             "| Stack | 75 | 50.0 +- 0.0 (1 of 3 seeds) | 84.0 |"
         );
         assert_eq!(lines[4], "| Door | 75 | - (0 of 1 seed) | - |");
-        assert!(lines[6]
-            .contains("50 eval episodes per seed, at most 700 steps each; checkpoint: final"));
+        assert!(lines[6].contains(
+            "50 eval episodes per seed, at most 700 steps each, on the held-out test starts; checkpoint: final"
+        ));
+        let val = markdown(&Figure {
+            split: vec!["val".into()],
+            ..fig.clone()
+        });
+        assert!(
+            val.contains("on the val starts;") && !val.contains("held-out test"),
+            "{val}"
+        );
         assert!(
             !md.contains("Action MSE"),
             "no MSE table without MSE values"

@@ -47,8 +47,10 @@ fn render(fig: &Figure, buf: &mut [u8], size: (u32, u32), mse: bool) -> DrawResu
     title
         .titled(
             &format!(
-                "{}: {} eval episodes per seed, mean +- std over seeds, checkpoint {checkpoint}",
-                fig.name, fig.eval_episodes
+                "{}: {} eval episodes per seed ({} starts), mean +- std over seeds, checkpoint {checkpoint}",
+                fig.name,
+                fig.eval_episodes,
+                if fig.split.is_empty() { "test".to_string() } else { fig.split.join(", ") }
             ),
             ("sans-serif", 17),
         )
@@ -319,6 +321,7 @@ mod tests {
             eval_episodes: 10,
             eval_max_steps: 250,
             checkpoint: vec!["final".into()],
+            split: vec!["test".into()],
             points,
             reference: None,
             paired: vec![],
