@@ -17,7 +17,7 @@ import random
 import re
 import sys
 
-PAIRS = [("hand-set", "suggested"), ("uniform", "suggested"), ("uniform", "hand-set"), ("ms-matched", "suggested"), ("ms-matched", "hand-set")]
+PAIRS = [("hand-set", "suggested"), ("uniform", "suggested"), ("uniform", "hand-set"), ("ms-matched", "suggested"), ("ms-matched", "hand-set"), ("hand-set", "suggested-ms07"), ("suggested", "suggested-ms07")]
 
 
 def load(out):

@@ -20,7 +20,7 @@ for task in door-lock box-close; do
 # Written by $X/spec.sh: issue 25's measurement, $task target.
 name = "mix-$task"
 out = "$X/sweep"
-paired = [["suggested", "hand-set"], ["suggested", "uniform"], ["hand-set", "uniform"], ["suggested", "ms-matched"], ["hand-set", "ms-matched"]]
+paired = [["suggested", "hand-set"], ["suggested", "uniform"], ["hand-set", "uniform"], ["suggested", "ms-matched"], ["hand-set", "ms-matched"], ["suggested-ms07", "hand-set"]]
 heetr = "$H"
 
 [[pretrain]]
@@ -36,6 +36,11 @@ set = [$PATHS, $UNIF]
 [[pretrain]]
 name = "suggested-$task"
 config = "$X/suggest-$task.toml"
+set = [$PATHS]
+
+[[pretrain]]
+name = "suggested-ms07-$task"
+config = "$X/suggest-ms07-$task.toml"
 set = [$PATHS]
 
 [[pretrain]]
@@ -71,11 +76,18 @@ init = "ms-matched-$task"
 config = "configs/metaworld/finetune-cpu.toml"
 set = ["datasets.0.path=$DATA/target", "train.device=cpu"]
 
+[[method]]
+name = "suggested-ms07"
+label = "suggested with MS held at 0.7 ($task)"
+init = "suggested-ms07-$task"
+config = "configs/metaworld/finetune-cpu.toml"
+set = ["datasets.0.path=$DATA/target", "train.device=cpu"]
+
 [grid]
 tasks = ["$task-v3"]
 demos = [10]
 seeds = [0, 1]
-methods = ["hand-set", "uniform", "suggested", "ms-matched"]
+methods = ["hand-set", "uniform", "suggested", "ms-matched", "suggested-ms07"]
 pretrain_seeds = [0, 1]
 
 [cell]
