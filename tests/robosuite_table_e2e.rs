@@ -41,7 +41,7 @@ fn tiny_budget_one_task_end_to_end() {
     let md = std::fs::read_to_string(d.path().join("robosuite_table.md")).unwrap();
     assert!(md.contains("| Lift | 3 | "), "{md}");
     assert!(md.contains("(1 seed) | 97.6 |"), "{md}");
-    assert!(md.contains("1 eval episodes per seed, at most 60 steps each; checkpoint: final"));
+    assert!(md.contains("1 eval episodes per seed, at most 60 steps each, on the held-out test starts; checkpoint: final"));
     // A rerun collects nothing new and recomputes no cell.
     let o = run();
     assert!(o.status.success(), "{}", text(&o));
