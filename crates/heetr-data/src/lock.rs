@@ -88,16 +88,7 @@ impl DatasetLock {
             .truncate(false)
             .open(&path)
             .map_err(|e| DataError::io(&path, e))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(TryLockError::WouldBlock) => {
-                return Err(DataError::Locked {
-                    dir,
-                    holder: read_holder(&mut file),
-                })
-            }
-            Err(TryLockError::Error(e)) => return Err(DataError::io(&path, e)),
-        }
+        lock_or_name_holder(&mut file, &dir, &path)?;
         // Who holds it is for the message of the next writer; the lock itself is what counts, so
         // a record that cannot be written (a full disk) does not stop this one.
         let text = serde_json::to_string(&LockHolder::this_process()).expect("holder serializes");
@@ -146,7 +137,16 @@ impl DatasetLock {
         };
         match file.try_lock_shared() {
             Ok(()) => Ok(None),
-            Err(TryLockError::WouldBlock) => Ok(Some(read_holder(&mut file))),
+            Err(TryLockError::WouldBlock) => Ok(Some(
+                (0..20)
+                    .find_map(|i| {
+                        if i > 0 {
+                            std::thread::sleep(Duration::from_millis(25));
+                        }
+                        read_holder(&mut file)
+                    })
+                    .unwrap_or_else(|| "a process that recorded nothing about itself".into()),
+            )),
             Err(TryLockError::Error(e)) => Err(DataError::io(&path, e)),
         }
     }
@@ -159,23 +159,43 @@ impl Drop for DatasetLock {
     }
 }
 
-/// The holder as the lock file records it. The holder writes the record just after locking, so
-/// an empty file is read again for a moment before giving up on it.
-fn read_holder(file: &mut File) -> String {
-    for _ in 0..20 {
-        let mut text = String::new();
-        let read = file
-            .seek(SeekFrom::Start(0))
-            .and_then(|_| file.read_to_string(&mut text));
-        if read.is_ok() && !text.trim().is_empty() {
-            return match serde_json::from_str::<LockHolder>(&text) {
-                Ok(h) => h.to_string(),
-                Err(_) => format!("a process that recorded `{}`", text.trim()),
-            };
+/// Takes the lock, or says who holds it. An empty record is a moment, not a holder: one that
+/// has just locked and not yet written, or one that has just released (cleared the record) while
+/// a child it forked has not yet exec'd and still shares the locked file; so an empty record
+/// means try again for a while, and only a record, or a lock held that long, is refused.
+fn lock_or_name_holder(file: &mut File, dir: &Path, path: &Path) -> Result<()> {
+    for _ in 0..40 {
+        match file.try_lock() {
+            Ok(()) => return Ok(()),
+            Err(TryLockError::WouldBlock) => {
+                if let Some(holder) = read_holder(file) {
+                    return Err(DataError::Locked {
+                        dir: dir.to_path_buf(),
+                        holder,
+                    });
+                }
+            }
+            Err(TryLockError::Error(e)) => return Err(DataError::io(path, e)),
         }
         std::thread::sleep(Duration::from_millis(25));
     }
-    "a process that recorded nothing about itself".into()
+    Err(DataError::Locked {
+        dir: dir.to_path_buf(),
+        holder: "a process that recorded nothing about itself".into(),
+    })
+}
+
+/// The holder as the lock file records it, None while the record is empty.
+fn read_holder(file: &mut File) -> Option<String> {
+    let mut text = String::new();
+    file.seek(SeekFrom::Start(0))
+        .and_then(|_| file.read_to_string(&mut text))
+        .ok()?;
+    let text = text.trim();
+    (!text.is_empty()).then(|| match serde_json::from_str::<LockHolder>(text) {
+        Ok(h) => h.to_string(),
+        Err(_) => format!("a process that recorded `{text}`"),
+    })
 }
 
 fn hostname() -> String {
@@ -244,6 +264,28 @@ mod tests {
         assert!(dir.join(LOCK_FILE).is_file());
         let again = DatasetLock::acquire(&dir).unwrap();
         assert_eq!(again.dir(), dir);
+    }
+
+    /// A lock held with an empty record (a holder between locking and writing, or a released one
+    /// still shared by a child between fork and exec) is waited for, not refused at once.
+    #[test]
+    fn an_empty_record_is_a_moment_not_a_holder() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("ds");
+        std::fs::create_dir_all(&dir).unwrap();
+        let other = File::create(dir.join(LOCK_FILE)).unwrap();
+        other.try_lock().unwrap();
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(200));
+            drop(other);
+        });
+        let lock = DatasetLock::acquire(&dir).expect("acquired once the empty holder let go");
+        release.join().unwrap();
+        drop(lock);
+        let other = File::create(dir.join(LOCK_FILE)).unwrap();
+        other.try_lock().unwrap();
+        let msg = DatasetLock::acquire(&dir).unwrap_err().to_string();
+        assert!(msg.contains("recorded nothing about itself"), "{msg}");
     }
 
     #[test]
