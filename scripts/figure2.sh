@@ -3,7 +3,7 @@
 #
 #   scripts/figure2.sh [--budget tiny|cpu|paper] [--launcher local|slurm] [--seeds N] [--out DIR]
 #                      [--tasks T1,T2] [--pretrain-steps N] [--cell-steps N] [--device D]
-#                      [--md-doses N1,N2] [--pretrain-seeds N] [-j K] [--plot-only]
+#                      [--md-doses N1,N2] [--pretrain-seeds N] [--mesh-detail F] [-j K] [--plot-only]
 #                      [-- EXTRA `heetr sweep run` FLAGS]
 #
 # Steps: collect (reused when already there) -> write DIR/figure2.toml (the sweep spec) ->
@@ -39,6 +39,10 @@
 # pretrained method's cells once per draw, so the seeds sample the pretraining too and the paired
 # intervals resample the draws (docs/RESULTS.md: one draw moved door-lock by ~40 pp); N x the
 # pretraining and pretrained-cell time.
+# --mesh-detail F: the fraction of the meshes' triangles rendered, collection and eval alike
+# (`heetr collect metaworld --mesh-detail`; eval renders as the training data recorded). tiny and
+# cpu: 0.1 (a frame renders ~3x faster in software GL, frames ~1 grey level apart, the physics
+# the same: docs/BENCHMARKS.md "Fewer triangles"); paper: 1, the full meshes.
 # Rerunning is idempotent: finished cells are skipped, failed ones rerun (`heetr sweep status`).
 # With --launcher slurm the script returns once everything is submitted (nothing has to stay
 # running); run it again with --plot-only when `heetr sweep status DIR/figure2.toml` shows done.
@@ -47,10 +51,10 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
 BUDGET=tiny LAUNCHER=local SEEDS="" OUT="" PAR="" PLOT_ONLY=0 EXTRA=()
-TASKS_OPT="" PRE_OPT="" CELL_OPT="" DEVICE=cpu DOSES="" PSEEDS=1
+TASKS_OPT="" PRE_OPT="" CELL_OPT="" DEVICE=cpu DOSES="" PSEEDS=1 MESH_OPT=""
 while [ $# -gt 0 ]; do
   case "$1" in
-    --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--pretrain-steps|--cell-steps|--device|--md-doses|--pretrain-seeds)
+    --budget|--launcher|--seeds|--out|-j|--parallel|--tasks|--pretrain-steps|--cell-steps|--device|--md-doses|--pretrain-seeds|--mesh-detail)
       [ $# -ge 2 ] || { echo "figure2.sh: $1 needs a value" >&2; exit 2; } ;;
   esac
   case "$1" in
@@ -61,13 +65,14 @@ while [ $# -gt 0 ]; do
     --device) DEVICE=$2; shift 2 ;;
     --md-doses) DOSES=${2//,/ }; shift 2 ;;
     --pretrain-seeds) PSEEDS=$2; shift 2 ;;
+    --mesh-detail) MESH_OPT=$2; shift 2 ;;
     --launcher) LAUNCHER=$2; shift 2 ;;
     --seeds) SEEDS=$2; shift 2 ;;
     --out) OUT=$2; shift 2 ;;
     -j|--parallel) PAR=$2; shift 2 ;;
     --plot-only) PLOT_ONLY=1; shift ;;
     --) shift; EXTRA=("$@"); break ;;
-    -h|--help) sed -n 2,44p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,48p "$0"; exit 0 ;;
     *) echo "figure2.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -90,19 +95,19 @@ case "$BUDGET" in
   tiny)
     TASKS='"door-lock-v3"'; DEMOS='5'; NSEEDS=${SEEDS:-1}
     METHODS='"no-pretraining", "heetr"'; PRETRAINS="heetr"
-    SFX=-tiny; PRE_STEPS=10; CELL_STEPS=10; EPISODES=2; MAX_STEPS=40
+    SFX=-tiny; PRE_STEPS=10; CELL_STEPS=10; EPISODES=2; MAX_STEPS=40; MESH=0.1
     STEPSET='"train.checkpoint_every=10", "train.validate_every=10", "train.health_every=10"' ;;
   cpu)
     TASKS='"door-lock-v3", "door-unlock-v3", "hand-insert-v3", "bin-picking-v3", "box-close-v3"'
     DEMOS='5, 10, 25'; NSEEDS=${SEEDS:-3}
     METHODS='"no-pretraining", "no-video", "heetr"'; PRETRAINS="heetr no-video"
-    SFX=-cpu; PRE_STEPS=""; CELL_STEPS=""; EPISODES=10; MAX_STEPS=250; STEPSET=""
+    SFX=-cpu; PRE_STEPS=""; CELL_STEPS=""; EPISODES=10; MAX_STEPS=250; STEPSET=""; MESH=0.1
     [ "$LAUNCHER" = slurm ] || PAR=${PAR:-2} ;;
   paper)
     TASKS='"door-lock-v3", "door-unlock-v3", "hand-insert-v3", "bin-picking-v3", "box-close-v3"'
     DEMOS='5, 10, 25, 50, 75'; NSEEDS=${SEEDS:-10}
     METHODS='"no-pretraining", "no-video", "heetr"'; PRETRAINS="heetr no-video"
-    SFX=""; PRE_STEPS=""; CELL_STEPS=""; EPISODES=50; MAX_STEPS=500; STEPSET="" ;;
+    SFX=""; PRE_STEPS=""; CELL_STEPS=""; EPISODES=50; MAX_STEPS=500; STEPSET=""; MESH=1 ;;
 esac
 if [ -n "$TASKS_OPT" ]; then
   TASKS=""
@@ -118,7 +123,7 @@ TARGETS=$(echo "$TASKS" | tr -d '" ')
 MS_TASKS=pick-out-of-hole,door-open,pick-place-wall
 PAR=${PAR:-1}
 [[ $PAR =~ ^[1-9][0-9]*$ ]] || { echo "figure2.sh: -j must be a positive integer (got '$PAR')" >&2; exit 2; }
-PRE_STEPS=${PRE_OPT:-$PRE_STEPS}; CELL_STEPS=${CELL_OPT:-$CELL_STEPS}
+PRE_STEPS=${PRE_OPT:-$PRE_STEPS}; CELL_STEPS=${CELL_OPT:-$CELL_STEPS}; MESH=${MESH_OPT:-$MESH}
 STEPSET="\"train.device=$DEVICE\"${STEPSET:+, $STEPSET}"
 SEEDLIST=$(seq -s ', ' 0 $((NSEEDS - 1)))
 PSEEDLIST=""
@@ -131,7 +136,7 @@ fi
 # ---------------------------------------------------------------- collect
 if [ "$PLOT_ONLY" = 0 ]; then
   step "collect ($BUDGET) into $DATA"
-  C=("$HEETR" collect metaworld --only-successful --workers "${HEETR_COLLECT_WORKERS:-2}" --python "$PY")
+  C=("$HEETR" collect metaworld --only-successful --workers "${HEETR_COLLECT_WORKERS:-2}" --mesh-detail "$MESH" --python "$PY")
   case "$BUDGET" in
     tiny)
       "${C[@]}" --tasks "$TARGETS" --episodes 5 --max-steps 200 --out "$DATA/target"

@@ -3,7 +3,8 @@
 # burn's GPU backend (cubecl: autotune + fusion) on any machine, no GPU needed. Not part of
 # scripts/test.sh or CI (it builds burn's GPU stack: docs/TRAINING.md "GPUs" says what it takes).
 #
-#   scripts/test_gpu_backend.sh [--feature vulkan|wgpu] [--adapter cpu|best] [--out DIR]
+#   [HEETR=path/to/heetr] scripts/test_gpu_backend.sh [--feature vulkan|wgpu] [--adapter cpu|best]
+#       [--cli-only] [--out DIR]
 #
 # 1. installs the Vulkan loader and Mesa's drivers when no Vulkan driver is there
 #    (apt-get install libvulkan1 mesa-vulkan-drivers; root or sudo);
@@ -21,11 +22,14 @@
 # Mesa 22.3.6 and 25.0.7; for a real GPU's driver).
 # --adapter: cpu (default: CUBECL_WGPU_DEFAULT_DEVICE=Cpu, i.e. lavapipe even where a GPU is
 # present) or best (the adapter wgpu ranks best: a real GPU where there is one).
+# --cli-only: skip step 2 (its test build is the long one) and run step 3 alone.
+# HEETR: a heetr already built with --features F (e.g. copied from the machine that built it);
+# then step 3 builds nothing.
 # Python: $HEETR_PYTHON or .venv/bin/python (scripts/setup_python.sh makes it).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
-FEATURE=wgpu ADAPTER=cpu OUT=""
+FEATURE=wgpu ADAPTER=cpu OUT="" CLI_ONLY=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --feature|--adapter|--out) [ $# -ge 2 ] || { echo "test_gpu_backend.sh: $1 needs a value" >&2; exit 2; } ;;
@@ -34,7 +38,8 @@ while [ $# -gt 0 ]; do
     --feature) FEATURE=$2; shift 2 ;;
     --adapter) ADAPTER=$2; shift 2 ;;
     --out) OUT=$2; shift 2 ;;
-    -h|--help) sed -n 2,24p "$0"; exit 0 ;;
+    --cli-only) CLI_ONLY=1; shift ;;
+    -h|--help) sed -n 2,28p "$0"; exit 0 ;;
     *) echo "test_gpu_backend.sh: unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -44,6 +49,7 @@ case "$ADAPTER" in
   best) unset CUBECL_WGPU_DEFAULT_DEVICE ;;
   *) echo "test_gpu_backend.sh: --adapter must be cpu or best" >&2; exit 2 ;;
 esac
+[ -z "${HEETR:-}" ] || [ -x "$HEETR" ] || { echo "test_gpu_backend.sh: HEETR=$HEETR is not an executable file" >&2; exit 2; }
 DEVICE=$FEATURE
 T0=$(date +%s)
 step() { echo; echo "==> $* [$(date +%H:%M:%S), +$(( $(date +%s) - T0 )) s]"; }
@@ -64,26 +70,36 @@ echo "Vulkan drivers: $(ls /usr/share/vulkan/icd.d/ | tr '\n' ' ')"
 PY=${HEETR_PYTHON:-$ROOT/.venv/bin/python}
 [ -x "$PY" ] || { step "python environment"; scripts/setup_python.sh; }
 
-# ------------------------------------------------------------------ 2. the model, GPU vs CPU
-step "cargo test --release -p heetr-core --features $FEATURE --test gpu_backend"
 # Mesa's Vulkan WSI asks for XDG_RUNTIME_DIR even with no display; a private one keeps it quiet.
 if [ -z "${XDG_RUNTIME_DIR:-}" ]; then
   export XDG_RUNTIME_DIR; XDG_RUNTIME_DIR=$(mktemp -d); chmod 700 "$XDG_RUNTIME_DIR"
 fi
+
+# ------------------------------------------------------------------ 2. the model, GPU vs CPU
 rc=0
-HEETR_TEST_DEVICE=$DEVICE cargo test --locked --release -p heetr-core --features "$FEATURE" --test gpu_backend -- --nocapture --test-threads 1 || rc=$?
-if [ "$rc" != 0 ]; then
-  echo "test_gpu_backend.sh: the GPU tests failed (exit $rc). A segmentation fault inside libvulkan_lvp.so while" >&2
-  echo "  creating a compute pipeline is lavapipe crashing on one of burn's SPIR-V kernels (seen with Mesa 22.3.6 and" >&2
-  echo "  25.0.7 and --feature vulkan, docs/TRAINING.md \"GPUs\"); the default --feature wgpu (WGSL) passes there; or another driver" >&2
-  echo "  (VK_ICD_FILENAMES=/path/to/icd.json)." >&2
-  exit "$rc"
+if [ "$CLI_ONLY" = 1 ]; then
+  step "step 2 (the model's GPU tests) skipped: --cli-only"
+else
+  step "cargo test --release -p heetr-core --features $FEATURE --test gpu_backend"
+  HEETR_TEST_DEVICE=$DEVICE cargo test --locked --release -p heetr-core --features "$FEATURE" --test gpu_backend -- --nocapture --test-threads 1 || rc=$?
+  if [ "$rc" != 0 ]; then
+    echo "test_gpu_backend.sh: the GPU tests failed (exit $rc). A segmentation fault inside libvulkan_lvp.so while" >&2
+    echo "  creating a compute pipeline is lavapipe crashing on one of burn's SPIR-V kernels (seen with Mesa 22.3.6 and" >&2
+    echo "  25.0.7 and --feature vulkan, docs/TRAINING.md \"GPUs\"); the default --feature wgpu (WGSL) passes there; or another driver" >&2
+    echo "  (VK_ICD_FILENAMES=/path/to/icd.json)." >&2
+    exit "$rc"
+  fi
 fi
 
 # ------------------------------------------------------------------ 3. the binary on the device
-step "cargo build --release -p heetr-cli --features $FEATURE"
-cargo build --locked -q --release -p heetr-cli --features "$FEATURE"
-H="${CARGO_TARGET_DIR:-$ROOT/target}/release/heetr"
+if [ -n "${HEETR:-}" ]; then
+  H=$HEETR
+  step "prebuilt $H (HEETR; it must be built with --features $FEATURE)"
+else
+  step "cargo build --release -p heetr-cli --features $FEATURE"
+  cargo build --locked -q --release -p heetr-cli --features "$FEATURE"
+  H="${CARGO_TARGET_DIR:-$ROOT/target}/release/heetr"
+fi
 W=${OUT:-$ROOT/target/gpu-backend}
 rm -rf "$W"; mkdir -p "$W"
 FIX=data/fixtures/metaworld/door-lock

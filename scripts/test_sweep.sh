@@ -26,6 +26,10 @@ n=$(ls "$W"/local/cells/*/results.json | wc -l)
 [ "$n" = 2 ] || { echo "expected 2 cell results, got $n"; exit 1; }
 grep -q '^door-lock-v3,5,heetr,' "$W/local/figure2.csv" || { cat "$W/local/figure2.csv"; exit 1; }
 [ -s "$W/local/figure2.png" ] || { echo "no plot"; exit 1; }
+# the tiny budget renders simplified meshes (--mesh-detail 0.1): each eval took it from its run's data
+for f in $(find "$W/local/cells" -name results.json); do
+  grep -q '"mesh_detail": 0.1,' "$f" || { echo "$f: rendered without the training data's mesh detail 0.1"; exit 1; }
+done
 before=$(stat -c %Y "$W"/local/cells/*/results.json | md5sum)
 out=$("$HEETR" sweep run "$W/local/figure2.toml")
 echo "$out" | grep -q '0 ran, 3 skipped (already done), 0 failed' || { echo "rerun: $out"; exit 1; }

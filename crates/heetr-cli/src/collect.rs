@@ -95,6 +95,12 @@ pub struct MetaworldArgs {
     /// Stop an episode after this many actions (Meta-World's horizon is 500).
     #[arg(long, default_value_t = 500)]
     pub max_steps: u32,
+    /// Fraction of each big mesh's triangles the renderer draws, in (0, 1]; 1 = the full meshes.
+    /// 0.1 renders a frame ~3x faster in software GL, the frames ~1 grey level apart and the
+    /// physics unchanged (docs/BENCHMARKS.md, "Fewer triangles"). Recorded in every episode;
+    /// evaluate with the same value.
+    #[arg(long, default_value_t = 1.0)]
+    pub mesh_detail: f64,
     #[arg(long, value_enum)]
     pub preset: Option<Preset>,
     #[command(flatten)]
@@ -152,6 +158,7 @@ pub fn run(cmd: CollectCmd) -> Result<()> {
             cameras: a.camera,
             out: a.out,
             max_steps: a.max_steps,
+            mesh_detail: a.mesh_detail,
             ..common(Suite::Metaworld, a.common)
         },
         CollectCmd::Robosuite(a) => CollectSpec {
@@ -205,6 +212,7 @@ fn common(suite: Suite, c: CommonArgs) -> CollectSpec {
             SplitArg::Val => Split::Val,
             SplitArg::Test => Split::Test,
         },
+        mesh_detail: 1.0,
         python: c.python,
     }
 }

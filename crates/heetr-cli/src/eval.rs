@@ -1,6 +1,6 @@
 //! `heetr eval`: score a trained policy (or the scripted expert) in MuJoCo.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
@@ -101,6 +101,12 @@ pub struct EvalArgs {
     pub camera: String,
     #[arg(long, default_value_t = 84)]
     pub resolution: u32,
+    /// Meta-World: the fraction of each big mesh's triangles the renderer draws, (0, 1]
+    /// (`heetr collect metaworld --mesh-detail`). Default: what the checkpoints' training
+    /// episodes record (full meshes when they record none), so the policy sees frames rendered
+    /// as the ones it learned from.
+    #[arg(long)]
+    pub mesh_detail: Option<f64>,
     /// Python interpreter of the env server (default: HEETR_PYTHON, else <repo>/.venv/bin/python).
     #[arg(long)]
     pub python: Option<PathBuf>,
@@ -129,6 +135,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         };
         checkpoint_groups(&expand_seeds(&args.checkpoint, &args.seeds)?, choice)?
     };
+    let mesh_detail = mesh_detail(args.mesh_detail, &groups)?;
     let python = heetr_env::python::discover(args.python.as_deref())?;
     let server = heetr_env::ServerConfig::new(python);
     let spec = EvalSpec {
@@ -136,6 +143,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         task: args.task.clone(),
         cameras: vec![args.camera.clone()],
         resolution: args.resolution,
+        mesh_detail,
         episodes: args.episodes,
         max_steps: args.max_steps,
         success_hold: args.success_hold,
@@ -234,6 +242,74 @@ pub fn run(args: EvalArgs) -> Result<()> {
             report.groups.iter().map(|g| g.episodes_run).sum::<usize>());
     }
     Ok(())
+}
+
+/// `--mesh-detail`, else the value the checkpoints' training frames were rendered with.
+fn mesh_detail(flag: Option<f64>, groups: &[(String, PolicySpec)]) -> Result<f64> {
+    if let Some(d) = flag {
+        if !(d > 0.0 && d <= 1.0) {
+            bail!("--mesh-detail {d} is out of range: a fraction of the faces in (0, 1], 1 = full meshes");
+        }
+    }
+    let mut seen: Vec<(f64, PathBuf)> = Vec::new();
+    for (_, p) in groups {
+        if let PolicySpec::Checkpoint(c) = p {
+            if let Some(found) = trained_mesh_detail(&c.dir) {
+                if !seen.iter().any(|(d, _)| *d == found.0) {
+                    seen.push(found);
+                }
+            }
+        }
+    }
+    match (flag, seen.as_slice()) {
+        (Some(d), [(t, ep)]) if *t != d => {
+            eprintln!(
+                "warning: --mesh-detail {d}, but the policy's training frames were rendered at {t} ({}): it is evaluated on frames unlike its own",
+                ep.display()
+            );
+            Ok(d)
+        }
+        (Some(d), _) => Ok(d),
+        (None, []) => Ok(1.0),
+        (None, [(t, _)]) => {
+            if *t != 1.0 {
+                println!("mesh detail {t}: as the policy's training episodes were rendered");
+            }
+            Ok(*t)
+        }
+        (None, many) => bail!(
+            "the checkpoints' training episodes were rendered at different mesh details ({}); evaluate them separately or pass --mesh-detail",
+            many.iter()
+                .map(|(d, ep)| format!("{d} in {}", ep.display()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
+/// The mesh detail recorded by the first episode the checkpoint's run trained on (its
+/// `data.json`), with that episode's path. None when the checkpoint has no run record (copied on
+/// its own); a record whose episode cannot be read says so and counts as none.
+fn trained_mesh_detail(checkpoint: &Path) -> Option<(f64, PathBuf)> {
+    let run = checkpoint.parent()?.parent()?;
+    let text = std::fs::read_to_string(run.join(heetr_train::data::DATA_FILE)).ok()?;
+    let report: heetr_train::data::DataReport = serde_json::from_str(&text).ok()?;
+    let set = &report.datasets.first()?.train;
+    let file = set.tasks.values().find_map(|t| t.files.first())?;
+    let episode = Path::new(&set.path).join(file);
+    let Ok(reader) = heetr_data::EpisodeReader::open(&episode) else {
+        eprintln!(
+            "note: cannot read {} (the first training episode of {}) to learn its mesh detail; full meshes unless --mesh-detail says otherwise",
+            episode.display(),
+            run.display()
+        );
+        return None;
+    };
+    let detail = match reader.meta().info.extra.get("mesh_detail") {
+        Some(v) => v.parse().ok()?,
+        None => 1.0,
+    };
+    Some((detail, episode))
 }
 
 /// `{seed}` in a checkpoint path, once per `--seeds` value.

@@ -149,6 +149,25 @@ fn ms_and_md_episodes_validate_are_deterministic_and_resume() {
 
     // rerunning into the same directory with other settings is refused
     fails(&collect(&a_ms, &["--seed", "9"]), &["different settings"]);
+
+    // simplified meshes: recorded, the same physics (proprio, actions), and not mixed in
+    let d_ms = tmp.path().join("d/ms");
+    ok(&collect(
+        &d_ms,
+        &["--mesh-detail", "0.1", "--episodes", "1"],
+    ));
+    let low = decode(&episodes(&d_ms)[0]);
+    assert_eq!(
+        low.meta.info.extra.get("mesh_detail").map(String::as_str),
+        Some("0.1")
+    );
+    assert!(!decode(&ms[0]).meta.info.extra.contains_key("mesh_detail"));
+    assert_eq!(low.proprio, decode(&ms[0]).proprio);
+    assert_eq!(low.action, decode(&ms[0]).action);
+    fails(
+        &collect(&a_ms, &["--mesh-detail", "0.1"]),
+        &["different settings", "extra.mesh_detail"],
+    );
 }
 
 #[test]
@@ -217,6 +236,19 @@ fn bad_input_is_a_clear_error() {
             out_s,
         ]),
         &["unknown modality `depth`"],
+    );
+    fails(
+        &heetr(&[
+            "collect",
+            "metaworld",
+            "--tasks",
+            "door-unlock",
+            "--mesh-detail",
+            "0",
+            "--out",
+            out_s,
+        ]),
+        &["--mesh-detail 0 is out of range"],
     );
     fails(
         &heetr(&[

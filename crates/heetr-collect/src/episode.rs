@@ -65,6 +65,10 @@ pub(crate) fn expected_info(
     extra.insert("only_successful".into(), s.only_successful.to_string());
     extra.insert("image_convention".into(), "upright".into());
     extra.insert("expert".into(), s.suite.expert().into());
+    // Only when set, so datasets collected before the option (full meshes) still resume.
+    if s.mesh_detail != 1.0 {
+        extra.insert("mesh_detail".into(), s.mesh_detail.to_string());
+    }
     EpisodeInfo {
         episode_id: format!("{task}_{}_{attempt:05}", s.split.as_str()),
         dataset: plan.name.clone(),

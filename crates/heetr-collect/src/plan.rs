@@ -186,7 +186,7 @@ pub(crate) fn robosuite(
             height: settings.resolution,
             width: settings.resolution,
             max_steps: settings.max_steps,
-            options: Default::default(),
+            options: settings.make_options(),
         };
         if let Err(e) = first.make(&probe) {
             return Err(CollectError::CameraCheck {

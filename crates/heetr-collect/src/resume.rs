@@ -45,7 +45,18 @@ pub(crate) fn differing_settings(
         ("dataset", a.dataset != b.dataset),
         ("extra", a.extra != b.extra),
     ];
-    let diff: Vec<&str> = fields.iter().filter(|(_, d)| *d).map(|(n, _)| *n).collect();
+    let mut diff: Vec<String> = fields
+        .iter()
+        .filter(|(n, d)| *d && *n != "extra")
+        .map(|(n, _)| n.to_string())
+        .collect();
+    // name the extra keys ("extra.mesh_detail"): they are the settings a user can tell apart
+    let keys: std::collections::BTreeSet<&String> = a.extra.keys().chain(b.extra.keys()).collect();
+    diff.extend(
+        keys.into_iter()
+            .filter(|k| a.extra.get(*k) != b.extra.get(*k))
+            .map(|k| format!("extra.{k}")),
+    );
     Err(if diff.is_empty() {
         "episode_id/variation/control_hz".into()
     } else {

@@ -49,7 +49,7 @@ pub(crate) fn run_episode(
             height: s.resolution,
             width: s.resolution,
             max_steps: s.max_steps,
-            options: Default::default(),
+            options: s.make_options(),
         };
         let info = client.make(&spec)?;
         *current = Some((task.to_string(), video, info));

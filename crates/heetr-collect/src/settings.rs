@@ -56,6 +56,9 @@ pub struct CollectSpec {
     /// Stop an episode after this many actions.
     pub max_steps: u32,
     pub split: Split,
+    /// Meta-World only: the fraction of each big mesh's faces the renderer draws, (0, 1]; 1 is
+    /// the full meshes (heetr_env.meshes: the physics is the same at any value).
+    pub mesh_detail: f64,
     /// Interpreter of the env server (default: `heetr_env::python::discover`'s search).
     pub python: Option<PathBuf>,
 }
@@ -72,6 +75,19 @@ pub(crate) struct Settings {
     pub(crate) only_successful: bool,
     pub(crate) success_hold: u32,
     pub(crate) max_steps: u32,
+    pub(crate) mesh_detail: f64,
+}
+
+impl Settings {
+    /// The suite options of every `make`: only what differs from the server's defaults, so a
+    /// server (or suite) that does not know an option never sees it.
+    pub(crate) fn make_options(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut o = serde_json::Map::new();
+        if self.mesh_detail != 1.0 {
+            o.insert("mesh_detail".into(), self.mesh_detail.into());
+        }
+        o
+    }
 }
 
 /// `--modalities` as the command line writes it: a comma-separated subset of video, proprio,
@@ -128,6 +144,18 @@ pub(crate) fn settings(c: &CollectSpec) -> Result<Settings> {
     if c.workers == 0 {
         return bad("--workers must be at least 1".into());
     }
+    if !(c.mesh_detail > 0.0 && c.mesh_detail <= 1.0) {
+        return bad(format!(
+            "--mesh-detail {} is out of range: a fraction of the faces in (0, 1], 1 = full meshes",
+            c.mesh_detail
+        ));
+    }
+    if c.mesh_detail != 1.0 && c.suite != Suite::Metaworld {
+        return bad(format!(
+            "--mesh-detail is a Meta-World option; {} renders its full meshes",
+            c.suite.label()
+        ));
+    }
     let cameras = trimmed(&c.cameras);
     if cameras.is_empty() {
         return bad(format!(
@@ -148,6 +176,7 @@ pub(crate) fn settings(c: &CollectSpec) -> Result<Settings> {
         only_successful: c.only_successful || c.preset.is_some(),
         success_hold: c.success_hold.max(1),
         max_steps: c.max_steps,
+        mesh_detail: c.mesh_detail,
     })
 }
 

@@ -34,6 +34,7 @@ fn spec(suite: Suite, out: &Path) -> CollectSpec {
         success_hold: 1,
         max_steps: 10,
         split: Split::Train,
+        mesh_detail: 1.0,
         python: None,
     }
 }
@@ -235,8 +236,18 @@ fn a_rerun_reuses_matching_episodes_and_refuses_other_settings() {
     match existing_result(&plan, &other, task, 0).unwrap_err() {
         CollectError::DifferentSettings { path: p, fields } => {
             assert_eq!(p, path);
-            assert_eq!(fields, "seed, extra");
+            assert_eq!(fields, "seed, extra.collect_seed");
         }
+        e => panic!("expected DifferentSettings, got {e}"),
+    }
+    // simplified meshes render other frames: not mixed with the full-mesh episode either
+    let mut low = c.clone();
+    low.mesh_detail = 0.1;
+    let low = settings(&low).unwrap();
+    assert_eq!(low.make_options()["mesh_detail"], 0.1);
+    assert!(s.make_options().is_empty(), "full meshes send no option");
+    match existing_result(&plan, &low, task, 0).unwrap_err() {
+        CollectError::DifferentSettings { fields, .. } => assert_eq!(fields, "extra.mesh_detail"),
         e => panic!("expected DifferentSettings, got {e}"),
     }
     // a file that is not an episode is collected again

@@ -70,7 +70,7 @@ pub(crate) fn make_spec(spec: &EvalSpec, cameras: &[String]) -> MakeSpec {
         height: spec.resolution,
         width: spec.resolution,
         max_steps: spec.max_steps,
-        options: Default::default(),
+        options: spec.make_options(),
     }
 }
 

@@ -52,7 +52,7 @@ impl ExpertCache {
         env: &EnvInfo,
         cameras: &[String],
     ) -> Result<Self> {
-        let key = serde_json::json!({
+        let mut key = serde_json::json!({
             "format": FORMAT,
             "suite": env.suite,
             "task": env.task,
@@ -62,6 +62,10 @@ impl ExpertCache {
             "max_steps": spec.max_steps,
             "versions": env.versions,
         });
+        // only when set, so the caches filled before the option (full meshes) keep their keys
+        if spec.mesh_detail != 1.0 {
+            key["mesh_detail"] = spec.mesh_detail.into();
+        }
         let text = serde_json::to_string_pretty(&key).expect("key serializes");
         let hash = format!("{:x}", sha2::Sha256::digest(text.as_bytes()));
         let name = format!(

@@ -74,6 +74,8 @@ pub struct EvalReport {
     /// `train` or `test`: the variation split the starts came from.
     pub split: String,
     pub variations: String,
+    /// Meta-World: the fraction of the meshes' faces rendered (1 = full meshes).
+    pub mesh_detail: f64,
     pub versions: BTreeMap<String, String>,
     pub groups: Vec<GroupResult>,
     /// Mean and sample std of the groups' success rates (over training seeds).
@@ -173,6 +175,7 @@ pub(crate) fn report(
             spec.first_variation,
             spec.first_variation + spec.episodes as u64
         ),
+        mesh_detail: spec.mesh_detail,
         versions,
         groups,
         over_groups_action_mse,

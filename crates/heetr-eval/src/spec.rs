@@ -42,6 +42,9 @@ pub struct EvalSpec {
     /// Cameras for the expert's videos (a checkpoint's own cameras are used for checkpoints).
     pub cameras: Vec<String>,
     pub resolution: u32,
+    /// Meta-World: the fraction of each big mesh's faces the renderer draws (1 = full meshes);
+    /// the value the policy's training frames were collected with.
+    pub mesh_detail: f64,
     pub episodes: usize,
     pub max_steps: u32,
     /// `info.success` must hold this many consecutive steps. PLEX: 5.
@@ -64,4 +67,15 @@ pub struct EvalSpec {
     pub out: PathBuf,
     /// Seeds the demo-goal choice.
     pub seed: u64,
+}
+
+impl EvalSpec {
+    /// The suite options of `make`: only what differs from the server's defaults.
+    pub fn make_options(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut o = serde_json::Map::new();
+        if self.mesh_detail != 1.0 {
+            o.insert("mesh_detail".into(), self.mesh_detail.into());
+        }
+        o
+    }
 }

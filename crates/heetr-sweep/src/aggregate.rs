@@ -70,6 +70,17 @@ pub struct Figure {
     pub paired: Vec<Comparison>,
 }
 
+impl Figure {
+    /// The splits of starts the evals ran on, as one label for the table and the plot: "test"
+    /// (eval's default) before any cell has reported.
+    pub fn splits(&self) -> String {
+        match self.split.is_empty() {
+            true => "test".to_string(),
+            false => self.split.join(", "),
+        }
+    }
+}
+
 /// What aggregation reads from a cell's eval report.
 struct CellResult {
     rate: f64,
@@ -375,11 +386,10 @@ pub fn markdown(fig: &Figure) -> String {
     } else {
         "training seeds"
     };
-    let split = fig.split.join(", ");
-    let starts = if fig.split.is_empty() || split == "test" {
-        "held-out test".to_string()
-    } else {
-        split.clone()
+    let split = fig.splits();
+    let starts = match split.as_str() {
+        "test" => "held-out test".to_string(),
+        _ => split.clone(),
     };
     md.push_str(&format!(
         "\nSuccess rate in %, mean +- sample std over {over}; {} eval episodes per seed, \

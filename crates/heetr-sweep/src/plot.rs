@@ -50,7 +50,7 @@ fn render(fig: &Figure, buf: &mut [u8], size: (u32, u32), mse: bool) -> DrawResu
                 "{}: {} eval episodes per seed ({} starts), mean +- std over seeds, checkpoint {checkpoint}",
                 fig.name,
                 fig.eval_episodes,
-                if fig.split.is_empty() { "test".to_string() } else { fig.split.join(", ") }
+                fig.splits()
             ),
             ("sans-serif", 17),
         )

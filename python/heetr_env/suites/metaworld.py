@@ -9,7 +9,8 @@ Choices (docs/ENV_PROTOCOL.md, sim-facts.md section 3):
   index 50 and on continue the same random stream, so a task can have more than 50 demos
   without reusing a placement;
 - images are rendered with one `mujoco.Renderer` per env (several cameras), after the speed fix
-  (no MSAA, no shadows, no reflections), and turned upright: a camera whose image-up vector
+  (no MSAA, no shadows, no reflections), optionally with the meshes simplified for the renderer
+  (option `mesh_detail`, heetr_env.meshes: the physics is untouched), and turned upright: a camera whose image-up vector
   points down (all `corner*` cameras) is rotated 180 degrees, `img[::-1, ::-1]`;
 - proprio (8-d, as PLEX) = hand xyz + gripper opening of the current and the previous step,
   `obs[0:4] ++ obs[18:22]`; the 39-d state never leaves the server.
@@ -27,6 +28,7 @@ import metaworld
 from metaworld import env_dict
 
 from ..experts import MetaWorldExpert
+from ..meshes import simplify_faces
 from . import EnvError, check_step
 
 SUITE = "metaworld"
@@ -130,9 +132,12 @@ class MetaWorldEnv:
             raise EnvError("bad_request", f"resolution {height}x{width} out of range (1..480 x 1..640)")
         if not 1 <= max_steps <= MAX_STEPS:
             raise EnvError("bad_request", f"max_steps {max_steps} out of range 1..{MAX_STEPS} (Meta-World's horizon)")
-        unknown = set(options) - {"fast_render"}
+        unknown = set(options) - {"fast_render", "mesh_detail"}
         if unknown:
             raise EnvError("bad_request", f"unknown Meta-World options {sorted(unknown)}")
+        detail = options.get("mesh_detail", 1.0)
+        if isinstance(detail, bool) or not isinstance(detail, (int, float)) or not 0.0 < detail <= 1.0:
+            raise EnvError("bad_request", f"mesh_detail must be a number in (0, 1] (1 = full meshes), got {detail!r}")
         self.cameras = list(cameras)
         self.height, self.width = int(height), int(width)
         self.max_steps = int(max_steps)
@@ -140,6 +145,8 @@ class MetaWorldEnv:
         self.env.max_path_length = MAX_STEPS
         if options.get("fast_render", True):
             apply_fast_render(self.env.model)
+        self.mesh_detail = float(detail)
+        self.mesh_faces = simplify_faces(self.env.model, self.mesh_detail) if self.cameras else None
         self.expert = MetaWorldExpert(self.task)
         self.renderer = None
         self.rotate: dict[str, bool] = {}
@@ -174,6 +181,8 @@ class MetaWorldEnv:
             "cameras": [
                 {"name": c, "height": self.height, "width": self.width, "rotated_180": self.rotate[c]} for c in self.cameras
             ],
+            "mesh_detail": self.mesh_detail,
+            "mesh_faces": list(self.mesh_faces) if self.mesh_faces else None,
         }
 
     def _images(self) -> dict[str, np.ndarray]:
