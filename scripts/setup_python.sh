@@ -21,8 +21,9 @@ for arg in "$@"; do
 done
 say() { echo "[setup_python] $*"; }
 
-# 1. GL libraries: EGL (libegl1 libgl1 libgl1-mesa-dri) and the OSMesa fallback (libosmesa6).
-APT_PKGS=(libegl1 libgl1 libgl1-mesa-dri libosmesa6)
+# 1. GL libraries: EGL (libegl1 libgl1 libgl1-mesa-dri) and the OSMesa fallback (libosmesa6); g++
+#    for meshoptimizer, which PyPI serves as source only (python/requirements.txt).
+APT_PKGS=(libegl1 libgl1 libgl1-mesa-dri libosmesa6 g++)
 missing=()
 for p in "${APT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -197,7 +197,7 @@ fn imports_each_file_as_an_md_episode_reports_the_bad_one_and_resumes() {
     let o = import(&[v_s, "--out", out_s, "--size", "32x32"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
-        stderr(&o).contains("with other settings (cameras, extra differ); pass --overwrite"),
+        stderr(&o).contains("with other settings (cameras, extra.resize differ); pass --overwrite"),
         "{}",
         stderr(&o)
     );

@@ -26,7 +26,7 @@ fn matches(existing: &EpisodeInfo, want: &EpisodeInfo) -> std::result::Result<()
     differing_settings(&a, &b)
 }
 
-/// `Err` names the fields in which two episode records differ ("cameras, extra"). Callers first
+/// `Err` names the fields in which two episode records differ ("cameras, extra.resize"). Callers first
 /// clear what is an output rather than a setting (versions, per-variation details).
 pub(crate) fn differing_settings(
     a: &EpisodeInfo,
