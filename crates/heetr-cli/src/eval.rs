@@ -246,19 +246,24 @@ pub fn run(args: EvalArgs) -> Result<()> {
 
 /// `--mesh-detail`, else the value the checkpoints' training frames were rendered with.
 fn mesh_detail(flag: Option<f64>, groups: &[(String, PolicySpec)]) -> Result<f64> {
-    if let Some(d) = flag {
-        if !(d > 0.0 && d <= 1.0) {
-            bail!("--mesh-detail {d} is out of range: a fraction of the faces in (0, 1], 1 = full meshes");
+    if let Some(msg) = flag.and_then(heetr_env::mesh_detail_error) {
+        bail!(msg);
+    }
+    // One read per run: `--every-checkpoint` gives several groups of the same run.
+    let mut runs: Vec<&Path> = Vec::new();
+    for (_, p) in groups {
+        if let PolicySpec::Checkpoint(c) = p {
+            if let Some(run) = c.dir.parent().and_then(Path::parent) {
+                if !runs.contains(&run) {
+                    runs.push(run);
+                }
+            }
         }
     }
     let mut seen: Vec<(f64, PathBuf)> = Vec::new();
-    for (_, p) in groups {
-        if let PolicySpec::Checkpoint(c) = p {
-            if let Some(found) = trained_mesh_detail(&c.dir) {
-                if !seen.iter().any(|(d, _)| *d == found.0) {
-                    seen.push(found);
-                }
-            }
+    for found in runs.into_iter().filter_map(trained_mesh_detail) {
+        if !seen.iter().any(|(d, _)| *d == found.0) {
+            seen.push(found);
         }
     }
     match (flag, seen.as_slice()) {
@@ -287,11 +292,10 @@ fn mesh_detail(flag: Option<f64>, groups: &[(String, PolicySpec)]) -> Result<f64
     }
 }
 
-/// The mesh detail recorded by the first episode the checkpoint's run trained on (its
-/// `data.json`), with that episode's path. None when the checkpoint has no run record (copied on
-/// its own); a record whose episode cannot be read says so and counts as none.
-fn trained_mesh_detail(checkpoint: &Path) -> Option<(f64, PathBuf)> {
-    let run = checkpoint.parent()?.parent()?;
+/// The mesh detail recorded by the first episode a run trained on (its `data.json`), with that
+/// episode's path. None when there is no run record (a checkpoint copied on its own); a record
+/// whose episode cannot be read says so and counts as none.
+fn trained_mesh_detail(run: &Path) -> Option<(f64, PathBuf)> {
     let text = std::fs::read_to_string(run.join(heetr_train::data::DATA_FILE)).ok()?;
     let report: heetr_train::data::DataReport = serde_json::from_str(&text).ok()?;
     let set = &report.datasets.first()?.train;

@@ -35,7 +35,7 @@ pub(crate) fn differing_settings(
     if a == b {
         return Ok(());
     }
-    let fields: [(&str, bool); 8] = [
+    let fields: [(&str, bool); 7] = [
         ("task", a.task != b.task),
         ("cameras", a.cameras != b.cameras),
         ("proprio", a.proprio != b.proprio),
@@ -43,11 +43,10 @@ pub(crate) fn differing_settings(
         ("seed", a.seed != b.seed),
         ("policy.noise", a.policy != b.policy),
         ("dataset", a.dataset != b.dataset),
-        ("extra", a.extra != b.extra),
     ];
     let mut diff: Vec<String> = fields
         .iter()
-        .filter(|(n, d)| *d && *n != "extra")
+        .filter(|(_, d)| *d)
         .map(|(n, _)| n.to_string())
         .collect();
     // name the extra keys ("extra.mesh_detail"): they are the settings a user can tell apart

@@ -82,11 +82,7 @@ impl Settings {
     /// The suite options of every `make`: only what differs from the server's defaults, so a
     /// server (or suite) that does not know an option never sees it.
     pub(crate) fn make_options(&self) -> serde_json::Map<String, serde_json::Value> {
-        let mut o = serde_json::Map::new();
-        if self.mesh_detail != 1.0 {
-            o.insert("mesh_detail".into(), self.mesh_detail.into());
-        }
-        o
+        heetr_env::mesh_options(self.mesh_detail)
     }
 }
 
@@ -144,11 +140,8 @@ pub(crate) fn settings(c: &CollectSpec) -> Result<Settings> {
     if c.workers == 0 {
         return bad("--workers must be at least 1".into());
     }
-    if !(c.mesh_detail > 0.0 && c.mesh_detail <= 1.0) {
-        return bad(format!(
-            "--mesh-detail {} is out of range: a fraction of the faces in (0, 1], 1 = full meshes",
-            c.mesh_detail
-        ));
+    if let Some(msg) = heetr_env::mesh_detail_error(c.mesh_detail) {
+        return bad(msg);
     }
     if c.mesh_detail != 1.0 && c.suite != Suite::Metaworld {
         return bad(format!(

@@ -149,6 +149,24 @@ pub struct MakeSpec {
     pub options: serde_json::Map<String, Value>,
 }
 
+/// `make`'s suite options for a Meta-World mesh detail (the fraction of each big mesh's faces the
+/// renderer draws): empty at 1, the full meshes and the server's default, so a server or suite
+/// that does not know the option never sees it.
+pub fn mesh_options(detail: f64) -> serde_json::Map<String, Value> {
+    let mut o = serde_json::Map::new();
+    if detail != 1.0 {
+        o.insert("mesh_detail".into(), detail.into());
+    }
+    o
+}
+
+/// Why `detail` is not a mesh detail, in the words of the `--mesh-detail` flag; None when it is.
+pub fn mesh_detail_error(detail: f64) -> Option<String> {
+    (!(detail > 0.0 && detail <= 1.0)).then(|| {
+        format!("--mesh-detail {detail} is out of range: a fraction of the faces in (0, 1], 1 = full meshes")
+    })
+}
+
 /// One camera of a built env.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 pub struct CameraInfo {

@@ -43,8 +43,8 @@ pub mod stream;
 pub mod video;
 
 pub use client::{
-    CameraInfo, EnvClient, EnvInfo, GlBackend, GlChoice, Hello, Image, MakeSpec, Observation,
-    ServerConfig, Split, SuiteTasks, Timeouts, VariationInfo,
+    mesh_detail_error, mesh_options, CameraInfo, EnvClient, EnvInfo, GlBackend, GlChoice, Hello,
+    Image, MakeSpec, Observation, ServerConfig, Split, SuiteTasks, Timeouts, VariationInfo,
 };
 pub use error::{EnvError, Result};
 pub use pool::{Dispatch, EnvPool};

@@ -72,10 +72,6 @@ pub struct EvalSpec {
 impl EvalSpec {
     /// The suite options of `make`: only what differs from the server's defaults.
     pub fn make_options(&self) -> serde_json::Map<String, serde_json::Value> {
-        let mut o = serde_json::Map::new();
-        if self.mesh_detail != 1.0 {
-            o.insert("mesh_detail".into(), self.mesh_detail.into());
-        }
-        o
+        heetr_env::mesh_options(self.mesh_detail)
     }
 }
