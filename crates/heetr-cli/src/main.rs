@@ -9,6 +9,7 @@ mod export;
 mod import;
 mod mixture;
 mod progress;
+mod score;
 mod sweep;
 mod train;
 
@@ -48,6 +49,9 @@ enum Cmd {
     Pretrain(train::TrainArgs),
     /// Fine-tune a pretrained checkpoint (--init) on a target dataset with frozen groups.
     Finetune(train::FinetuneArgs),
+    /// Score checkpoints' losses on datasets they did not train on (held-out videos, a task's
+    /// demos): L_A, L_V and L_V against copying the current embedding.
+    Score(score::ScoreArgs),
     /// Time the model's training and policy steps on a device (random inputs; JSON lines).
     Bench(bench::BenchArgs),
     /// Run a grid of pretrainings and fine-tune + eval cells (local or Slurm), idempotently.
@@ -75,6 +79,7 @@ fn main() {
         Cmd::Eval(args) => eval::run(args),
         Cmd::Pretrain(args) => train::pretrain(args),
         Cmd::Finetune(args) => train::finetune(args),
+        Cmd::Score(args) => score::run(args),
         Cmd::Sweep(cmd) => sweep::run(cmd),
         Cmd::Bench(args) => bench::run(args),
     };

@@ -322,3 +322,68 @@ fn mixture_suggests_p_d_writes_a_config_that_loads_and_refuses_bad_input_in_one_
         );
     }
 }
+
+#[test]
+fn score_writes_each_checkpoint_and_dataset_and_refuses_bad_data_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    metaworld_standin(dir.path());
+    let pre = repo_root().join("configs/metaworld/pretrain-heetr-tiny.toml");
+    let o = heetr_in(
+        dir.path(),
+        &[
+            "pretrain",
+            "--config",
+            pre.to_str().unwrap(),
+            "--set",
+            "train.steps=2",
+            "--out",
+            "runs/p",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let common = ["score", "--checkpoint", "runs/p", "--windows", "8"];
+    let o = heetr_in(
+        dir.path(),
+        &[
+            &common[..],
+            &[
+                "--data",
+                "md=data/metaworld/md-pretrain",
+                "--data",
+                "target=data/metaworld/target",
+                "--json",
+                "s.json",
+            ],
+        ]
+        .concat(),
+    );
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{out}{}", stderr(&o));
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(dir.path().join("s.json")).unwrap()).unwrap();
+    assert_eq!(rows.len(), 2);
+    assert!(rows[0]["action"].is_null() && rows[1]["action"].as_f64().unwrap() > 0.0);
+    for r in &rows {
+        let (v, c) = (
+            r["video"].as_f64().unwrap(),
+            r["video_copy"].as_f64().unwrap(),
+        );
+        assert!(
+            (r["video_ratio"].as_f64().unwrap() - v / c).abs() < 1e-9,
+            "{r}"
+        );
+        assert!(
+            r["checkpoint"].as_str().unwrap().contains("checkpoints"),
+            "{r}"
+        );
+    }
+    for (bad, says) in [
+        ("md", "expected NAME=DIR"),
+        ("gone=data/nowhere", "data/nowhere"),
+    ] {
+        let o = heetr_in(dir.path(), &[&common[..], &["--data", bad]].concat());
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(e.contains(says) && e.lines().count() == 1, "{e}");
+    }
+}

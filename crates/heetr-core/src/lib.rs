@@ -62,7 +62,7 @@ pub use device::{device, DEVICE_NAMES};
 pub use error::{HeetrError, Result};
 pub use groups::Group;
 pub use input::{BatchPresence, ModelInput};
-pub use loss::{losses, LossWeights, Losses};
+pub use loss::{copy_video_loss, losses, LossWeights, Losses};
 pub use model::{Features, Heetr, Outputs, StepData};
 pub use policy::{Policy, PolicyOptions};
 pub use train::{OptimConfig, Optimizer, StepStats};

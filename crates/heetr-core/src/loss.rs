@@ -72,13 +72,7 @@ pub fn losses(out: &Outputs, input: &ModelInput, weights: LossWeights, stop_grad
     if let Some((wv, k)) = weights.video {
         if k >= 1 && k < w {
             let t = w - k;
-            let mut vm = Vec::with_capacity(b * t);
-            for bi in 0..b {
-                for ti in 0..t {
-                    let ok = input.presence.video[bi] && real[bi * w + ti] && real[bi * w + ti + k];
-                    vm.push(ok as u8 as f32);
-                }
-            }
+            let vm = video_mask(input, k);
             let pred = out.embed_pred.clone().narrow(1, 0, t);
             let mut tgt = out.embed_target.clone().narrow(1, k, t);
             if stop_grad {
@@ -100,4 +94,30 @@ pub fn losses(out: &Outputs, input: &ModelInput, weights: LossWeights, stop_grad
         action_steps,
         video_steps,
     }
+}
+
+/// The L_V mask: steps t < W - k where the sample has video and both t and t + k are real.
+fn video_mask(input: &ModelInput, k: usize) -> Vec<f32> {
+    let (b, w, real) = (input.batch, input.window, &input.valid);
+    let mut vm = Vec::with_capacity(b * (w - k));
+    for bi in 0..b {
+        for ti in 0..w - k {
+            let ok = input.presence.video[bi] && real[bi * w + ti] && real[bi * w + ti + k];
+            vm.push(ok as u8 as f32);
+        }
+    }
+    vm
+}
+
+/// L_V^(k) of copying: predicting e_{t+k} by e_t, over the steps L_V counts. Every model has its
+/// own embedding space, so raw L_V values do not compare across models; L_V / copy does (below 1:
+/// the model predicts more of the change than standing still). `None` when no pair fits.
+pub fn copy_video_loss(out: &Outputs, input: &ModelInput, k: usize) -> Option<(Tensor<1>, usize)> {
+    let w = input.window;
+    if k == 0 || k >= w {
+        return None;
+    }
+    let e = out.embed_target.clone().detach();
+    let (now, later) = (e.clone().narrow(1, 0, w - k), e.narrow(1, k, w - k));
+    Some(masked_mse(now, later, video_mask(input, k)))
 }

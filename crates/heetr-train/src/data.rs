@@ -60,95 +60,103 @@ fn open(l: &str, field: &str, path: &std::path::Path, f: &heetr_data::Filter) ->
 /// Opens every dataset and checks it against the model and the paper's assumptions 2 and 3.
 pub fn open_sources(cfg: &Config, model: &ModelConfig) -> Result<Vec<Source>> {
     check_static(cfg, model)?;
-    let mut out = Vec::new();
-    for (i, d) in cfg.datasets.iter().enumerate() {
-        let l = label(i, d);
-        let dataset = open(&l, "path", &d.path, &d.filter)?;
-        let shapes =
-            dataset_shapes(&dataset).map_err(|e| cfg_err(format!("{l}.path"), e.to_string()))?;
-        let mut modalities = BTreeSet::new();
-        for e in dataset.episodes() {
-            let h = e.meta.has;
-            if h.video {
-                modalities.insert(Modality::Video);
-            }
-            if h.proprio {
-                modalities.insert(Modality::Proprio);
-            }
-            if h.action {
-                modalities.insert(Modality::Action);
-            }
-        }
-        let camera_map = check_shapes(&l, &shapes, &modalities, model)?;
-        if d.losses.action.is_some() && !modalities.contains(&Modality::Action) {
-            return Err(cfg_err(
-                format!("{l}.losses.action"),
-                format!(
-                    "the action loss needs actions, but {} is video-only (modalities: {}); remove `action` from its losses",
-                    d.path.display(),
-                    list(&modalities)
-                ),
-            ));
-        }
-        if d.losses.video.is_some() && !modalities.contains(&Modality::Video) {
-            return Err(cfg_err(
-                format!("{l}.losses.video"),
-                format!(
-                    "the video loss needs video, but {} has none (modalities: {}); remove `video` from its losses",
-                    d.path.display(),
-                    list(&modalities)
-                ),
-            ));
-        }
-        let longest = dataset
-            .episodes()
-            .iter()
-            .map(|e| e.meta.num_steps)
-            .max()
-            .unwrap_or(0) as usize;
-        if model.window > longest {
-            return Err(cfg_err(
-                format!("{l} / model.window"),
-                format!(
-                    "window {} is longer than every episode (the longest of {} has {longest} steps); lower model.window",
-                    model.window,
-                    d.path.display()
-                ),
-            ));
-        }
-        let validation = match &d.validation {
-            Some(v) => {
-                let vd = open(&l, "validation.path", &v.path, &v.filter)?;
-                let vs = dataset_shapes(&vd)
-                    .map_err(|e| cfg_err(format!("{l}.validation.path"), e.to_string()))?;
-                if vs != shapes {
-                    return Err(cfg_err(
-                        format!("{l}.validation.path"),
-                        format!("shapes {vs:?} differ from the training data's {shapes:?}"),
-                    ));
-                }
-                vd
-            }
-            None => dataset.clone(),
-        };
-        let weights = LossWeights {
-            action: d.losses.action.unwrap_or(0.0),
-            video: d.losses.video.as_ref().map(|v| (v.weight, v.k)),
-        };
-        out.push(Source {
-            index: i,
-            name: d.display_name(),
-            cfg: d.clone(),
-            dataset,
-            modalities,
-            shapes,
-            weights,
-            camera_map,
-            validation,
-        });
-    }
+    let out = cfg
+        .datasets
+        .iter()
+        .enumerate()
+        .map(|(i, d)| open_source(i, d, model))
+        .collect::<Result<Vec<_>>>()?;
     check_assumptions(&out)?;
     Ok(out)
+}
+
+/// Opens dataset `i` of the config and checks it against the model (cameras, sizes, dims, the
+/// losses its modalities allow, the window); the mixture-level checks are [`open_sources`]'.
+pub fn open_source(i: usize, d: &DatasetConfig, model: &ModelConfig) -> Result<Source> {
+    let l = label(i, d);
+    let dataset = open(&l, "path", &d.path, &d.filter)?;
+    let shapes =
+        dataset_shapes(&dataset).map_err(|e| cfg_err(format!("{l}.path"), e.to_string()))?;
+    let mut modalities = BTreeSet::new();
+    for e in dataset.episodes() {
+        let h = e.meta.has;
+        if h.video {
+            modalities.insert(Modality::Video);
+        }
+        if h.proprio {
+            modalities.insert(Modality::Proprio);
+        }
+        if h.action {
+            modalities.insert(Modality::Action);
+        }
+    }
+    let camera_map = check_shapes(&l, &shapes, &modalities, model)?;
+    if d.losses.action.is_some() && !modalities.contains(&Modality::Action) {
+        return Err(cfg_err(
+            format!("{l}.losses.action"),
+            format!(
+                "the action loss needs actions, but {} is video-only (modalities: {}); remove `action` from its losses",
+                d.path.display(),
+                list(&modalities)
+            ),
+        ));
+    }
+    if d.losses.video.is_some() && !modalities.contains(&Modality::Video) {
+        return Err(cfg_err(
+            format!("{l}.losses.video"),
+            format!(
+                "the video loss needs video, but {} has none (modalities: {}); remove `video` from its losses",
+                d.path.display(),
+                list(&modalities)
+            ),
+        ));
+    }
+    let longest = dataset
+        .episodes()
+        .iter()
+        .map(|e| e.meta.num_steps)
+        .max()
+        .unwrap_or(0) as usize;
+    if model.window > longest {
+        return Err(cfg_err(
+            format!("{l} / model.window"),
+            format!(
+                "window {} is longer than every episode (the longest of {} has {longest} steps); lower model.window",
+                model.window,
+                d.path.display()
+            ),
+        ));
+    }
+    let validation = match &d.validation {
+        Some(v) => {
+            let vd = open(&l, "validation.path", &v.path, &v.filter)?;
+            let vs = dataset_shapes(&vd)
+                .map_err(|e| cfg_err(format!("{l}.validation.path"), e.to_string()))?;
+            if vs != shapes {
+                return Err(cfg_err(
+                    format!("{l}.validation.path"),
+                    format!("shapes {vs:?} differ from the training data's {shapes:?}"),
+                ));
+            }
+            vd
+        }
+        None => dataset.clone(),
+    };
+    let weights = LossWeights {
+        action: d.losses.action.unwrap_or(0.0),
+        video: d.losses.video.as_ref().map(|v| (v.weight, v.k)),
+    };
+    Ok(Source {
+        index: i,
+        name: d.display_name(),
+        cfg: d.clone(),
+        dataset,
+        modalities,
+        shapes,
+        weights,
+        camera_map,
+        validation,
+    })
 }
 
 fn list(m: &BTreeSet<Modality>) -> String {

@@ -32,6 +32,7 @@ pub mod mixture;
 pub mod plot;
 pub mod rng;
 pub mod run_dir;
+pub mod score;
 pub mod synthetic;
 pub mod trainer;
 
