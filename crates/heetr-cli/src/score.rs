@@ -91,10 +91,15 @@ pub fn run(a: ScoreArgs) -> Result<()> {
 
 fn print_row(ckpt: &str, s: &DatasetScore) {
     let f = |x: Option<f64>, p: usize| x.map_or("-".to_string(), |v| format!("{v:.p$}"));
-    let tail = ckpt.len().saturating_sub(40);
+    // The last 40 characters (not bytes: a path may hold any UTF-8).
+    let shown = ckpt
+        .char_indices()
+        .rev()
+        .nth(39)
+        .map_or(ckpt, |(i, _)| &ckpt[i..]);
     println!(
         "{:<40} {:<16} {:>7} {:>9} {:>10} {:>10} {:>7}",
-        &ckpt[tail..],
+        shown,
         s.name,
         s.windows,
         f(s.action, 4),

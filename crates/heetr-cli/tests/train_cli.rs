@@ -50,6 +50,27 @@ fn metaworld_standin(root: &Path) {
     }
 }
 
+/// Stand-in data with a 2-step tiny pretraining of it in `runs/p`.
+fn pretrained_standin() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    metaworld_standin(dir.path());
+    let pre = repo_root().join("configs/metaworld/pretrain-heetr-tiny.toml");
+    let o = heetr_in(
+        dir.path(),
+        &[
+            "pretrain",
+            "--config",
+            pre.to_str().unwrap(),
+            "--set",
+            "train.steps=2",
+            "--out",
+            "runs/p",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    dir
+}
+
 #[test]
 fn a_bad_config_value_is_one_line_and_exit_2() {
     let dir = tempfile::tempdir().unwrap();
@@ -180,23 +201,9 @@ fn sigterm_checkpoints_then_exits_143_and_resume_finishes() {
 
 #[test]
 fn mixture_suggests_p_d_writes_a_config_that_loads_and_refuses_bad_input_in_one_line() {
-    let dir = tempfile::tempdir().unwrap();
-    metaworld_standin(dir.path());
+    let dir = pretrained_standin();
     let pre = repo_root().join("configs/metaworld/pretrain-heetr-tiny.toml");
     let pre = pre.to_str().unwrap();
-    let o = heetr_in(
-        dir.path(),
-        &[
-            "pretrain",
-            "--config",
-            pre,
-            "--set",
-            "train.steps=2",
-            "--out",
-            "runs/p",
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
     let common = [
         "data",
         "mixture",
@@ -325,22 +332,7 @@ fn mixture_suggests_p_d_writes_a_config_that_loads_and_refuses_bad_input_in_one_
 
 #[test]
 fn score_writes_each_checkpoint_and_dataset_and_refuses_bad_data_in_one_line() {
-    let dir = tempfile::tempdir().unwrap();
-    metaworld_standin(dir.path());
-    let pre = repo_root().join("configs/metaworld/pretrain-heetr-tiny.toml");
-    let o = heetr_in(
-        dir.path(),
-        &[
-            "pretrain",
-            "--config",
-            pre.to_str().unwrap(),
-            "--set",
-            "train.steps=2",
-            "--out",
-            "runs/p",
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    let dir = pretrained_standin();
     let common = ["score", "--checkpoint", "runs/p", "--windows", "8"];
     let o = heetr_in(
         dir.path(),

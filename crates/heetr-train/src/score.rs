@@ -6,12 +6,12 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use heetr_core::{copy_video_loss, losses, Heetr, StepData};
+use heetr_core::{copy_video_loss, losses, Heetr, LossWeights, StepData};
 use heetr_data::sampler::{GoalSource, SamplerConfig, WindowSampler};
-use heetr_data::{Dataset, EpisodeCache, Filter};
+use heetr_data::{EpisodeCache, Filter, Presence};
 use serde::Serialize;
 
-use crate::config::{DatasetConfig, LossesConfig, VideoLoss};
+use crate::config::{DatasetConfig, LossesConfig};
 use crate::data::{open_source, to_input};
 use crate::error::{Result, TrainError};
 
@@ -65,24 +65,22 @@ pub fn score(model: &Heetr, name: &str, path: PathBuf, spec: &ScoreSpec) -> Resu
             msg: "windows and batch size must be at least 1".into(),
         });
     }
-    let has = peek(&path)?;
     let d = DatasetConfig {
         name: Some(name.to_string()),
         path: path.clone(),
         probability: 1.0,
-        losses: LossesConfig {
-            action: has.action.then_some(1.0),
-            video: has.video.then_some(VideoLoss {
-                weight: 1.0,
-                k: spec.k,
-            }),
-        },
+        losses: LossesConfig::default(), // set below from what the data holds
         filter: Filter::default(),
         goal: spec.goal,
         validation: None,
     };
     let cfg = model.config();
-    let src = open_source(0, &d, cfg)?;
+    let mut src = open_source(0, &d, cfg)?;
+    let has = Presence::of(src.modalities.iter().copied());
+    src.weights = LossWeights {
+        action: if has.action { 1.0 } else { 0.0 },
+        video: has.video.then_some((1.0, spec.k)),
+    };
     let sampler = WindowSampler::new(
         &src.dataset,
         SamplerConfig {
@@ -129,18 +127,6 @@ pub fn score(model: &Heetr, name: &str, path: PathBuf, spec: &ScoreSpec) -> Resu
             .map(|(v, c)| v / c),
         video_steps: v.steps,
     })
-}
-
-/// Which modalities some episode of the dataset at `path` holds.
-fn peek(path: &std::path::Path) -> Result<heetr_data::Presence> {
-    let ds = Dataset::open(path)?;
-    let mut has = heetr_data::Presence::default();
-    for e in ds.episodes() {
-        has.video |= e.meta.has.video;
-        has.proprio |= e.meta.has.proprio;
-        has.action |= e.meta.has.action;
-    }
-    Ok(has)
 }
 
 /// A step-weighted running mean of per-batch means.
